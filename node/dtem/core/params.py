@@ -1,0 +1,127 @@
+"""Learner parameters: the event graph (ALGORITHM §3.2), clustering (§2) and
+per-modality preprocessing.
+
+Names follow ALGORITHM.md with Greek letters spelled out (``ε`` → ``eps``,
+``ω_0`` → ``omega_0``). Values marked *reconstructed* there are our choices;
+changes and the measurements behind them are in ``docs/algorithm.md``.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from .errors import ParamsError
+
+__all__ = ["ClusteringParams", "ModalityParams", "Params", "PreprocessParams"]
+
+
+class _Frozen(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class PreprocessParams(_Frozen):
+    """How a raw sample becomes the vector that is clustered.
+
+    ``kind``:
+
+    - ``"none"``: the sample as it is, divided by ``scale``.
+    - ``"sectors"``: ranges clipped to ``max_range``, averaged over ``bins``
+      equal sectors, divided by ``max_range``.
+    - ``"quantiles"``: ranges clipped to ``max_range``, ``bins`` evenly spaced
+      quantiles (rotation-invariant), divided by ``max_range``.
+
+    ``smooth`` averages the last ``smooth`` preprocessed vectors before
+    clustering (1 = off); ALGORITHM §8 lesson 3.
+    """
+
+    kind: Literal["none", "sectors", "quantiles"] = "none"
+    bins: int = Field(18, ge=1, le=4096)
+    max_range: float = Field(10.0, gt=0.0)
+    scale: float = Field(1.0, gt=0.0)
+    smooth: int = Field(1, ge=1, le=64)
+
+
+class ClusteringParams(_Frozen):
+    """Online growing clustering (ALGORITHM §2)."""
+
+    radius: float = Field(0.1, gt=0.0)
+    eta_w: float = Field(0.05, ge=0.0, le=1.0)
+    eta_n: float = Field(0.005, ge=0.0, le=1.0)
+    link_decay: float = Field(0.05, ge=0.0, le=1.0)
+    link_min: float = Field(0.05, ge=0.0, le=1.0)
+    hysteresis: float = Field(0.1, ge=0.0, lt=1.0)
+
+
+class ModalityParams(_Frozen):
+    """Everything that is specific to one sensor modality."""
+
+    preprocess: PreprocessParams = PreprocessParams()
+    clustering: ClusteringParams = ClusteringParams()
+
+
+class Params(_Frozen):
+    """All parameters of one learner. Defaults from ALGORITHM §2 and §3.2.
+
+    ``modalities`` overrides ``default_modality`` per modality name.
+    """
+
+    # receptor dynamics
+    c_a: float = Field(5.0, gt=0.0, description="amplification")
+    eps: float = Field(0.01, ge=0.0, description="self-activation ε")
+    c_r: float = Field(1.0, gt=0.0, description="firing-energy recharge per event")
+    alpha_high: float = Field(0.5, gt=0.0, lt=1.0, description="recognition / firing threshold")
+    alpha_low: float = Field(0.03, gt=0.0, lt=1.0, description="minimum activity to count")
+    # delay edges
+    omega_0: float = Field(0.7, gt=0.0, le=1.0, description="initial edge weight")
+    lambda_0: float = Field(0.5, gt=0.0, le=1.0, description="initial learning rate")
+    sigma_0: float = Field(0.1, gt=0.0, description="initial tolerance, fraction of δ")
+    sigma_min: float = Field(
+        0.05, gt=0.0, description="absolute tolerance floor in seconds (reconstructed)"
+    )
+    p_max: float = Field(0.05, ge=0.0, description="finest tolerance, fraction of δ")
+    c_d: float = Field(0.05, ge=0.0, le=1.0, description="prophylactic output decay")
+    c_lambda: float = Field(0.1, ge=0.0, le=1.0, description="learning-rate decay")
+    c_t: float = Field(0.3, ge=0.0, le=1.0, description="time-warp rate")
+    omega_min: float = Field(0.05, ge=0.0, lt=1.0, description="edge removal threshold")
+    # hypotheses
+    m_keep: int = Field(5, ge=1, le=64, description="M: hypotheses kept")
+    m_pub: int = Field(3, ge=1, le=64, description="M_pub: hypotheses published")
+    # fusion
+    kappa_x: float = Field(1.3, ge=0.0, description="maximal additive influence of cross edges")
+    c_xd: float = Field(0.1, ge=0.0, le=1.0, description="inactive cross-edge decay")
+    bundle: int = Field(3, ge=1, le=64, description="B: cross-edge bundle, lists back in time")
+    max_modalities: int = Field(16, ge=1, le=256, description="remote modalities a node fuses")
+    # anticipation
+    anticipation: bool = Field(True, description="imagine missed events (ALGORITHM §4)")
+    d_im: float = Field(2.0, gt=1.0, description="damping of imagined events")
+    max_imagined: int = Field(
+        3, ge=0, le=64, description="imagined events in a row between real events"
+    )
+    # per modality
+    default_modality: ModalityParams = ModalityParams()
+    modalities: dict[str, ModalityParams] = Field(default_factory=dict)
+
+    @model_validator(mode="after")
+    def _check(self) -> Params:
+        if self.m_pub > self.m_keep:
+            raise ValueError("m_pub must not exceed m_keep")
+        if self.alpha_low >= self.alpha_high:
+            raise ValueError("alpha_low must be below alpha_high")
+        return self
+
+    def modality(self, name: str) -> ModalityParams:
+        """The parameters of modality ``name`` (the default where none are set)."""
+        return self.modalities.get(name, self.default_modality)
+
+    @classmethod
+    def from_file(cls, path: str | Path) -> Params:
+        """Read parameters from a JSON file; raise :class:`ParamsError` if invalid."""
+        try:
+            text = Path(path).read_text(encoding="utf-8")
+            return cls.model_validate(json.loads(text))
+        except (OSError, ValueError) as exc:
+            raise ParamsError(f"{path}: {exc}") from exc
