@@ -15,6 +15,7 @@ from .errors import (
     SnapshotVersionError,
     TimeOrderError,
 )
+from .learner import Learner
 from .params import ClusteringParams, ModalityParams, Params, PreprocessParams
 from .types import Hypothesis, Pose, Prediction, RemoteHypothesis, Update
 
@@ -26,6 +27,7 @@ __all__ = [
     "InputError",
     "InvalidRemoteError",
     "InvalidSampleError",
+    "Learner",
     "ModalityParams",
     "Params",
     "ParamsError",

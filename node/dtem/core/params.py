@@ -111,6 +111,10 @@ class Params(_Frozen):
             raise ValueError("m_pub must not exceed m_keep")
         if self.alpha_low >= self.alpha_high:
             raise ValueError("alpha_low must be below alpha_high")
+        if self.omega_min >= min(self.omega_0, self.alpha_high):
+            # new edges start at omega_0 or at an activity above alpha_high;
+            # they must never be born below the removal threshold
+            raise ValueError("omega_min must be below omega_0 and alpha_high")
         return self
 
     def modality(self, name: str) -> ModalityParams:

@@ -1,0 +1,223 @@
+"""Online growing clustering (ALGORITHM §2) as a numba kernel.
+
+Storage is struct-of-arrays that grows by doubling: centres ``(cap, d)``,
+and a symmetric neighbour table (``nbr_id``, ``nbr_w`` of shape ``(cap, K)``,
+``deg``) whose width ``K`` doubles when a centre runs out of slots.
+Same decisions as :class:`dtem.core.reference.ReferenceClusterer`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ._jit import kernel
+from .params import ClusteringParams
+
+__all__ = ["Clusterer"]
+
+F64 = NDArray[np.float64]
+I64 = NDArray[np.int64]
+
+NO_EVENT = 0
+EVENT = 1
+GROW_CENTRES = -1
+GROW_LINKS = -2
+
+
+@kernel
+def _set_link(nbr_id, nbr_w, deg, a, b, w):  # type: ignore[no-untyped-def]
+    for j in range(deg[a]):
+        if nbr_id[a, j] == b:
+            nbr_w[a, j] = w
+            break
+    else:
+        nbr_id[a, deg[a]] = b
+        nbr_w[a, deg[a]] = w
+        deg[a] += 1
+
+
+@kernel
+def _drop_link(nbr_id, nbr_w, deg, a, b):  # type: ignore[no-untyped-def]
+    for j in range(deg[a]):
+        if nbr_id[a, j] == b:
+            last = deg[a] - 1
+            nbr_id[a, j] = nbr_id[a, last]
+            nbr_w[a, j] = nbr_w[a, last]
+            deg[a] = last
+            return
+
+
+@kernel
+def _cluster_step(  # type: ignore[no-untyped-def]
+    centres, nbr_id, nbr_w, deg, state, y, radius, eta_w, eta_n, link_decay, link_min, hyst
+):
+    """One sample. ``state = [n_centres, prev_winner]``.
+
+    Returns ``(code, cls, similarity)``: code EVENT, NO_EVENT, or a GROW_* code
+    (nothing was changed; grow the named storage and call again).
+    """
+    n = state[0]
+    prev = state[1]
+    d = y.shape[0]
+    if n == centres.shape[0]:
+        return GROW_CENTRES, -1, 0.0
+    if n == 0:
+        centres[0, :] = y
+        state[0] = 1
+        state[1] = 0
+        return EVENT, 0, 1.0
+    best = math.inf
+    second = math.inf
+    w = -1
+    v = -1
+    for i in range(n):
+        acc = 0.0
+        for j in range(d):
+            diff = centres[i, j] - y[j]
+            acc += diff * diff
+            if acc > second:
+                break
+        if acc < best:
+            second = best
+            v = w
+            best = acc
+            w = i
+        elif acc < second:
+            second = acc
+            v = i
+    dw = math.sqrt(best)
+    k_cap = nbr_id.shape[1]
+    if dw > radius:
+        if deg[w] + 1 > k_cap:
+            return GROW_LINKS, -1, 0.0
+        new = n
+        centres[new, :] = y
+        _set_link(nbr_id, nbr_w, deg, w, new, 1.0)
+        _set_link(nbr_id, nbr_w, deg, new, w, 1.0)
+        state[0] = n + 1
+        state[1] = new
+        return EVENT, new, 1.0
+    if v >= 0 and (deg[w] + 1 > k_cap or deg[v] + 1 > k_cap):
+        return GROW_LINKS, -1, 0.0
+    d_prev = math.inf
+    if prev >= 0:
+        acc = 0.0
+        for j in range(d):
+            diff = centres[prev, j] - y[j]
+            acc += diff * diff
+        d_prev = math.sqrt(acc)
+    for j in range(d):
+        centres[w, j] = centres[w, j] + eta_w * (y[j] - centres[w, j])
+    for q in range(deg[w]):
+        nb = nbr_id[w, q]
+        for j in range(d):
+            centres[nb, j] = centres[nb, j] + eta_n * (y[j] - centres[nb, j])
+    q = 0
+    while q < deg[w]:
+        nb = nbr_id[w, q]
+        if nb != v:
+            s = nbr_w[w, q] * (1.0 - link_decay)
+            if s < link_min:
+                _drop_link(nbr_id, nbr_w, deg, w, nb)
+                _drop_link(nbr_id, nbr_w, deg, nb, w)
+                continue  # slot q now holds another link
+            nbr_w[w, q] = s
+            _set_link(nbr_id, nbr_w, deg, nb, w, s)
+        q += 1
+    if v >= 0:
+        _set_link(nbr_id, nbr_w, deg, w, v, 1.0)
+        _set_link(nbr_id, nbr_w, deg, v, w, 1.0)
+    if prev >= 0 and w != prev and dw > (1.0 - hyst) * d_prev:
+        return NO_EVENT, -1, 0.0
+    if w == prev:
+        return NO_EVENT, -1, 0.0
+    state[1] = w
+    r = dw / radius
+    return EVENT, w, math.exp(-(r * r))
+
+
+class Clusterer:
+    """Growing clustering of one modality's vectors (dimension fixed on first use)."""
+
+    def __init__(self, p: ClusteringParams, dim: int | None = None) -> None:
+        self.p = p
+        self.dim = dim
+        self.centres = np.zeros((16, dim or 1), dtype=np.float64)
+        self.nbr_id = np.full((16, 4), -1, dtype=np.int64)
+        self.nbr_w = np.zeros((16, 4), dtype=np.float64)
+        self.deg = np.zeros(16, dtype=np.int64)
+        self.state = np.array([0, -1], dtype=np.int64)
+
+    @property
+    def n_centres(self) -> int:
+        return int(self.state[0])
+
+    def step(self, y: F64) -> tuple[int, float] | None:
+        """Cluster one vector; ``(cls, similarity)`` on an event, else None."""
+        if self.dim is None:
+            self.dim = y.size
+            self.centres = np.zeros((16, self.dim), dtype=np.float64)
+        p = self.p
+        while True:
+            code, cls, sim = _cluster_step(
+                self.centres, self.nbr_id, self.nbr_w, self.deg, self.state, y,
+                p.radius, p.eta_w, p.eta_n, p.link_decay, p.link_min, p.hysteresis,
+            )  # fmt: skip
+            if code == EVENT:
+                return int(cls), float(sim)
+            if code == NO_EVENT:
+                return None
+            if code == GROW_CENTRES:
+                self._grow_centres()
+            else:
+                self._grow_links()
+
+    def _grow_centres(self) -> None:
+        cap = self.centres.shape[0] * 2
+        self.centres = _grown(self.centres, cap, 0.0)
+        self.nbr_id = _grown(self.nbr_id, cap, -1)
+        self.nbr_w = _grown(self.nbr_w, cap, 0.0)
+        self.deg = _grown(self.deg, cap, 0)
+
+    def _grow_links(self) -> None:
+        k = self.nbr_id.shape[1] * 2
+        nid = np.full((self.nbr_id.shape[0], k), -1, dtype=np.int64)
+        nw = np.zeros((self.nbr_id.shape[0], k), dtype=np.float64)
+        nid[:, : self.nbr_id.shape[1]] = self.nbr_id
+        nw[:, : self.nbr_w.shape[1]] = self.nbr_w
+        self.nbr_id, self.nbr_w = nid, nw
+
+    # snapshot support: only the live part
+    def arrays(self) -> dict[str, np.ndarray]:
+        n = self.n_centres
+        return {
+            "centres": self.centres[:n].copy(),
+            "nbr_id": self.nbr_id[:n].copy(),
+            "nbr_w": self.nbr_w[:n].copy(),
+            "deg": self.deg[:n].copy(),
+            "state": self.state.copy(),
+        }
+
+    @classmethod
+    def from_arrays(cls, p: ClusteringParams, dim: int | None, a: dict[str, np.ndarray]) -> Clusterer:
+        c = cls(p, dim)
+        n = int(a["state"][0])
+        cap = max(16, 1 << max(n, 1).bit_length())
+        c.centres = _grown(np.asarray(a["centres"], dtype=np.float64).reshape(n, -1), cap, 0.0)
+        if dim is not None and n == 0:
+            c.centres = np.zeros((cap, dim), dtype=np.float64)
+        c.nbr_id = _grown(np.asarray(a["nbr_id"], dtype=np.int64).reshape(n, -1), cap, -1)
+        c.nbr_w = _grown(np.asarray(a["nbr_w"], dtype=np.float64).reshape(n, -1), cap, 0.0)
+        c.deg = _grown(np.asarray(a["deg"], dtype=np.int64), cap, 0)
+        c.state = np.asarray(a["state"], dtype=np.int64).copy()
+        return c
+
+
+def _grown(a: np.ndarray, cap: int, fill: float) -> np.ndarray:
+    """``a`` with its first axis grown to ``cap`` rows, new rows set to ``fill``."""
+    out = np.full((cap, *a.shape[1:]), fill, dtype=a.dtype)
+    out[: a.shape[0]] = a
+    return out

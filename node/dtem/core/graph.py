@@ -1,0 +1,542 @@
+"""The temporal event graph (ALGORITHM §3–§5) as numba kernels.
+
+Storage is struct-of-arrays, one row per field (``rf[RF_T, i]`` is the
+trigger time of receptor ``i``), grown by doubling in :class:`GraphStore`:
+
+- receptors ``rf`` (float64, ``NRF × cap``) and ``ri`` (int64, ``NRI × cap``),
+  local receptors and cross-mirror receptors alike (``RI_MOD`` ≥ 0 for a mirror);
+- edges ``ef`` (float64, ``NEF × cap``) and ``ei`` (int32, ``NEI × cap``), each
+  edge on two doubly linked lists, its source's outputs and its target's
+  inputs, kept in creation order like the reference's Python lists; freed
+  slots are reused through a free list. 5·8 + 6·4 = 64 bytes per edge;
+- ``cls_tab`` (int64, ``2 × n_classes``): head and tail of each class's
+  receptor list, in creation order;
+- ``gs``/``gf``: the scalars of the procedure (event counter, continuity, the
+  activity lists ``ACT`` and ``D``, the cross-edge bundles) at fixed offsets.
+
+Kernels take arrays and scalars only; :class:`GraphStore` unpacks the
+parameters into ``pf``/``pi``. Every decision mirrors
+:mod:`dtem.core.reference`, in the same order, so the floats agree.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ._jit import kernel
+from .params import Params
+
+# receptor fields
+RF_ALPHA, RF_S, RF_T, RF_PX, RF_PY, RF_PTH = range(6)
+NRF = 6
+(RI_CLS, RI_N, RI_ID, RI_SEQ, RI_MOD, RI_FIRST_IN, RI_LAST_IN, RI_FIRST_OUT, RI_LAST_OUT,
+ RI_NEXT_CLS, RI_SENSORS, RI_HASPOSE) = range(12)  # fmt: skip
+NRI = 12
+# edge fields
+EF_DELTA, EF_SIGMA, EF_OMEGA, EF_LAM, EF_TAU = range(5)
+NEF = 5
+EI_SRC, EI_DST, EI_NEXT_IN, EI_PREV_IN, EI_NEXT_OUT, EI_PREV_OUT = range(6)
+NEI = 6
+# global int state
+(G_NREC, G_NLOCAL, G_NEDGES, G_NCROSS, G_N, G_L, G_SEQ, G_ACT_N, G_DREAM_N, G_IMAG_ROW,
+ G_NEXT_DST, G_FREE, G_HWM, G_NFREE, G_NMODS) = range(15)  # fmt: skip
+G_FIXED = 16
+# global float state
+GF_H, GF_LAST_T, GF_NEXT_T = range(3)
+NGF = 3
+# float params
+(P_CA, P_EPS, P_CR, P_AHIGH, P_ALOW, P_OMEGA0, P_LAMBDA0, P_SIGMA0, P_SIGMAMIN, P_PMAX, P_CD,
+ P_CLAMBDA, P_CT, P_OMEGAMIN, P_KAPPA, P_CXD, P_DIM) = range(17)  # fmt: skip
+# int params
+(PI_M, PI_MPUB, PI_MAXIMAG, PI_B, PI_MAXMODS, PI_ANTIC, PI_OFF_ACT, PI_OFF_DREAM, PI_OFF_BUNDLE,
+ PI_OFF_BUNDLE_N) = range(10)  # fmt: skip
+
+# per-event output layout (see GraphStore.out_layout)
+OI_NHYP, OI_CREATED, OI_RECEPTORS, OI_EDGES, OI_NPRED = range(5)
+OI_FIXED = 5
+OF_H = 0
+OF_FIXED = 1
+
+
+# ------------------------------------------------------------------ edges
+@kernel
+def _edge_activity(rf, ef, ei, e):  # type: ignore[no-untyped-def]
+    src = ei[EI_SRC, e]
+    dst = ei[EI_DST, e]
+    dt = rf[RF_T, dst] - rf[RF_T, src]
+    z = ef[EF_TAU, e] * dt - ef[EF_DELTA, e]
+    sig = ef[EF_SIGMA, e]
+    return rf[RF_ALPHA, src] * ef[EF_OMEGA, e] * math.exp(-(z * z) / (2.0 * sig * sig))
+
+
+@kernel
+def _create_edge(rf, ri, ef, ei, gs, pf, a, b, omega):  # type: ignore[no-untyped-def]
+    """``create_edge(a, b)`` of §3.1; returns the edge or -1."""
+    if a == b or ri[RI_MOD, b] >= 0:
+        return -1
+    delta = rf[RF_T, b] - rf[RF_T, a]
+    e = ri[RI_FIRST_OUT, a]
+    while e >= 0:
+        if ei[EI_DST, e] == b and abs(ef[EF_DELTA, e] - delta) < ef[EF_SIGMA, e]:
+            return e
+        e = ei[EI_NEXT_OUT, e]
+    # allocate a slot
+    if gs[G_FREE] >= 0:
+        e = gs[G_FREE]
+        gs[G_FREE] = ei[EI_NEXT_OUT, e]
+        gs[G_NFREE] -= 1
+    else:
+        e = gs[G_HWM]
+        gs[G_HWM] += 1
+    ef[EF_DELTA, e] = delta
+    ef[EF_SIGMA, e] = max(pf[P_SIGMA0] * abs(delta), pf[P_SIGMAMIN])
+    ef[EF_OMEGA, e] = omega
+    ef[EF_LAM, e] = pf[P_LAMBDA0]
+    ef[EF_TAU, e] = 1.0
+    ei[EI_SRC, e] = a
+    ei[EI_DST, e] = b
+    # append to a's outputs
+    ei[EI_NEXT_OUT, e] = -1
+    ei[EI_PREV_OUT, e] = ri[RI_LAST_OUT, a]
+    if ri[RI_LAST_OUT, a] >= 0:
+        ei[EI_NEXT_OUT, ri[RI_LAST_OUT, a]] = e
+    else:
+        ri[RI_FIRST_OUT, a] = e
+    ri[RI_LAST_OUT, a] = e
+    # append to b's inputs
+    ei[EI_NEXT_IN, e] = -1
+    ei[EI_PREV_IN, e] = ri[RI_LAST_IN, b]
+    if ri[RI_LAST_IN, b] >= 0:
+        ei[EI_NEXT_IN, ri[RI_LAST_IN, b]] = e
+    else:
+        ri[RI_FIRST_IN, b] = e
+    ri[RI_LAST_IN, b] = e
+    if ri[RI_MOD, a] >= 0:
+        gs[G_NCROSS] += 1
+    else:
+        gs[G_NEDGES] += 1
+    return e
+
+
+@kernel
+def _remove_edge(ri, ei, gs, e):  # type: ignore[no-untyped-def]
+    a = ei[EI_SRC, e]
+    b = ei[EI_DST, e]
+    nxt, prv = ei[EI_NEXT_OUT, e], ei[EI_PREV_OUT, e]
+    if prv >= 0:
+        ei[EI_NEXT_OUT, prv] = nxt
+    else:
+        ri[RI_FIRST_OUT, a] = nxt
+    if nxt >= 0:
+        ei[EI_PREV_OUT, nxt] = prv
+    else:
+        ri[RI_LAST_OUT, a] = prv
+    nxt, prv = ei[EI_NEXT_IN, e], ei[EI_PREV_IN, e]
+    if prv >= 0:
+        ei[EI_NEXT_IN, prv] = nxt
+    else:
+        ri[RI_FIRST_IN, b] = nxt
+    if nxt >= 0:
+        ei[EI_PREV_IN, nxt] = prv
+    else:
+        ri[RI_LAST_IN, b] = prv
+    if ri[RI_MOD, a] >= 0:
+        gs[G_NCROSS] -= 1
+    else:
+        gs[G_NEDGES] -= 1
+    ei[EI_SRC, e] = -1
+    ei[EI_DST, e] = -1
+    ei[EI_NEXT_OUT, e] = gs[G_FREE]
+    gs[G_FREE] = e
+    gs[G_NFREE] += 1
+
+
+# --------------------------------------------------------------- activity
+@kernel
+def _stimulate(rf, ri, ef, ei, gs, pf, r, s, xmax):  # type: ignore[no-untyped-def]
+    """Activity of receptor ``r`` under stimulation ``s`` (§3.1 step 2).
+
+    Returns ``(alpha, e_star, sensors)``; ``e_star`` is -1 when no internal
+    input edge is active.
+    """
+    n_mods = gs[G_NMODS]
+    for q in range(n_mods):
+        xmax[q] = 0.0
+    m = 0.0
+    e_star = -1
+    e = ri[RI_FIRST_IN, r]
+    while e >= 0:
+        a = _edge_activity(rf, ef, ei, e)
+        mod = ri[RI_MOD, ei[EI_SRC, e]]
+        if mod >= 0:
+            if a > xmax[mod]:
+                xmax[mod] = a
+        elif a > m:
+            m = a
+            e_star = e
+        e = ei[EI_NEXT_IN, e]
+    total = 0.0
+    sensors = 1
+    for q in range(n_mods):
+        total += xmax[q]
+        if xmax[q] > pf[P_ALOW]:
+            sensors += 1
+    x = min(pf[P_KAPPA], total)
+    f = 1.0 - math.exp(-pf[P_CR] * (gs[G_N] - ri[RI_N, r]))
+    alpha = 1.0 - math.exp(-s * f * (1.0 + pf[P_CA]) * (pf[P_EPS] + m + x))
+    return alpha, e_star, sensors
+
+
+@kernel
+def _insert_act(rf, gs, pi, r):  # type: ignore[no-untyped-def]
+    off = pi[PI_OFF_ACT]
+    n = gs[G_ACT_N]
+    alpha = rf[RF_ALPHA, r]
+    i = 0
+    while i < n and rf[RF_ALPHA, gs[off + i]] >= alpha:
+        i += 1
+    if i >= pi[PI_M]:
+        return
+    last = min(n, pi[PI_M] - 1)
+    j = last
+    while j > i:
+        gs[off + j] = gs[off + j - 1]
+        j -= 1
+    gs[off + i] = r
+    gs[G_ACT_N] = min(n + 1, pi[PI_M])
+
+
+@kernel
+def _in_act(gs, pi, r):  # type: ignore[no-untyped-def]
+    off = pi[PI_OFF_ACT]
+    for i in range(gs[G_ACT_N]):
+        if gs[off + i] == r:
+            return True
+    return False
+
+
+@kernel
+def _schedule(rf, ri, ef, ei, gs, gf, pi):  # type: ignore[no-untyped-def]
+    """Earliest anticipated event after the last one (§4)."""
+    gs[G_NEXT_DST] = -1
+    gf[GF_NEXT_T] = math.nan
+    if pi[PI_ANTIC] == 0 or gs[G_IMAG_ROW] >= pi[PI_MAXIMAG]:
+        return
+    best = math.inf
+    n_act = gs[G_ACT_N]
+    for k in range(n_act + gs[G_DREAM_N]):
+        if k < n_act:
+            src = gs[pi[PI_OFF_ACT] + k]
+        else:
+            src = gs[pi[PI_OFF_DREAM] + k - n_act]
+        e = ri[RI_FIRST_OUT, src]
+        while e >= 0:
+            dst = ei[EI_DST, e]
+            if not _in_act(gs, pi, dst):
+                ta = rf[RF_T, src] + ef[EF_DELTA, e] / ef[EF_TAU, e]
+                if ta > gf[GF_LAST_T] and ta < best:
+                    best = ta
+                    gs[G_NEXT_DST] = dst
+            e = ei[EI_NEXT_OUT, e]
+    if gs[G_NEXT_DST] >= 0:
+        gf[GF_NEXT_T] = best
+
+
+@kernel
+def _imagine(rf, ri, ef, ei, gs, gf, pf, pi, xmax):  # type: ignore[no-untyped-def]
+    """Imagine the scheduled event; returns ``(t, receptor, activity, kept)``."""
+    ta = gf[GF_NEXT_T]
+    r = gs[G_NEXT_DST]
+    rf[RF_T, r] = ta
+    alpha, _e, _s = _stimulate(rf, ri, ef, ei, gs, pf, r, 1.0, xmax)
+    rf[RF_ALPHA, r] = alpha / pf[P_DIM]
+    kept = rf[RF_ALPHA, r] > pf[P_ALOW]
+    if kept:
+        off = pi[PI_OFF_DREAM]
+        present = False
+        for i in range(gs[G_DREAM_N]):
+            if gs[off + i] == r:
+                present = True
+        if not present:
+            gs[off + gs[G_DREAM_N]] = r
+            gs[G_DREAM_N] += 1
+    gf[GF_LAST_T] = ta
+    gs[G_IMAG_ROW] += 1
+    _schedule(rf, ri, ef, ei, gs, gf, pi)
+    return ta, r, rf[RF_ALPHA, r], kept
+
+
+# ------------------------------------------------------------------ §3.1
+@kernel
+def _event(rf, ri, ef, ei, cls_tab, gs, gf, pf, pi, xmax, t, k, s, pose, has_pose, out_i, out_f):  # type: ignore[no-untyped-def]
+    gs[G_N] += 1
+    n_ev = gs[G_N]
+    off_act = pi[PI_OFF_ACT]
+    o0 = gs[off_act] if gs[G_ACT_N] > 0 else -1
+    gs[G_ACT_N] = 0
+    gs[G_DREAM_N] = 0
+    gs[G_IMAG_ROW] = 0
+    a_high = pf[P_AHIGH]
+    a_low = pf[P_ALOW]
+    # 2. stimulate every receptor of class k
+    r = cls_tab[0, k] if k < cls_tab.shape[1] else -1
+    while r >= 0:
+        rf[RF_S, r] = s
+        rf[RF_T, r] = t
+        alpha, e_star, sensors = _stimulate(rf, ri, ef, ei, gs, pf, r, s, xmax)
+        rf[RF_ALPHA, r] = alpha
+        ri[RI_SENSORS, r] = sensors
+        if alpha > a_high:
+            ri[RI_N, r] = n_ev
+        tau_new = 1.0
+        if e_star >= 0 and alpha > a_low:
+            dt = rf[RF_T, ei[EI_DST, e_star]] - rf[RF_T, ei[EI_SRC, e_star]]
+            if dt > 0.0:
+                tau_new = ef[EF_TAU, e_star] + pf[P_CT] * (ef[EF_DELTA, e_star] / dt - ef[EF_TAU, e_star])
+            else:
+                tau_new = ef[EF_TAU, e_star]
+        e = ri[RI_FIRST_OUT, r]
+        while e >= 0:
+            ef[EF_TAU, e] = tau_new if alpha > a_low else 1.0
+            ef[EF_OMEGA, e] -= s * ef[EF_LAM, e] * pf[P_CD] * ef[EF_OMEGA, e]
+            e = ei[EI_NEXT_OUT, e]
+        e = ri[RI_FIRST_IN, r]
+        while e >= 0:
+            if ri[RI_MOD, ei[EI_SRC, e]] >= 0 and _edge_activity(rf, ef, ei, e) < a_low:
+                ef[EF_OMEGA, e] -= s * ef[EF_LAM, e] * pf[P_CXD] * ef[EF_OMEGA, e]
+            e = ei[EI_NEXT_IN, e]
+        if alpha > a_low:
+            _insert_act(rf, gs, pi, r)
+        r = ri[RI_NEXT_CLS, r]
+    a0 = gs[off_act] if gs[G_ACT_N] > 0 else -1
+    # 3. adaptation of the winner's input edges
+    if a0 >= 0:
+        e = ri[RI_FIRST_IN, a0]
+        while e >= 0:
+            a = _edge_activity(rf, ef, ei, e)
+            g = ef[EF_LAM, e] * s * a
+            dt = rf[RF_T, a0] - rf[RF_T, ei[EI_SRC, e]]
+            delta = ef[EF_DELTA, e]
+            sigma = ef[EF_SIGMA, e]
+            sigma += g * (abs(dt - delta) + abs(delta) * pf[P_PMAX] - sigma)
+            ef[EF_SIGMA, e] = max(sigma, pf[P_SIGMAMIN])
+            ef[EF_DELTA, e] = delta + g * (ef[EF_TAU, e] * dt - delta)
+            ef[EF_OMEGA, e] += g * (1.0 - ef[EF_OMEGA, e])
+            ef[EF_LAM, e] -= s * a * pf[P_CLAMBDA] * ef[EF_LAM, e]
+            e = ei[EI_NEXT_IN, e]
+    # 4. continuity
+    linked = False
+    if a0 >= 0 and o0 >= 0:
+        e = ri[RI_FIRST_OUT, o0]
+        while e >= 0:
+            if ei[EI_DST, e] == a0:
+                linked = True
+                break
+            e = ei[EI_NEXT_OUT, e]
+    if linked:
+        gf[GF_H] = (1.0 + gf[GF_H]) / 2.0
+    else:
+        gf[GF_H] = gf[GF_H] / 2.0
+        if a0 >= 0 and o0 >= 0 and rf[RF_ALPHA, a0] > a_high and rf[RF_ALPHA, o0] > a_high:
+            _create_edge(rf, ri, ef, ei, gs, pf, o0, a0, rf[RF_ALPHA, a0])
+    # 5. acquisition
+    created = -1
+    if s > a_high:
+        if a0 >= 0 and rf[RF_ALPHA, a0] >= a_high:
+            if gs[G_L] >= 0:
+                _create_edge(rf, ri, ef, ei, gs, pf, gs[G_L], a0, pf[P_OMEGA0])
+            gs[G_L] = -1
+        else:
+            if gs[G_L] < 0:
+                gs[G_SEQ] += 1
+            created = gs[G_NREC]
+            gs[G_NREC] += 1
+            c = created
+            for f in range(NRF):
+                rf[f, c] = 0.0
+            rf[RF_S, c] = s
+            rf[RF_T, c] = t
+            ri[RI_CLS, c] = k
+            ri[RI_N, c] = n_ev
+            ri[RI_ID, c] = gs[G_NLOCAL]
+            ri[RI_SEQ, c] = gs[G_SEQ]
+            ri[RI_MOD, c] = -1
+            ri[RI_FIRST_IN, c] = -1
+            ri[RI_LAST_IN, c] = -1
+            ri[RI_FIRST_OUT, c] = -1
+            ri[RI_LAST_OUT, c] = -1
+            ri[RI_NEXT_CLS, c] = -1
+            ri[RI_SENSORS, c] = 1
+            ri[RI_HASPOSE, c] = has_pose
+            if has_pose:
+                rf[RF_PX, c] = pose[0]
+                rf[RF_PY, c] = pose[1]
+                rf[RF_PTH, c] = pose[2]
+            if cls_tab[1, k] >= 0:
+                ri[RI_NEXT_CLS, cls_tab[1, k]] = c
+            else:
+                cls_tab[0, k] = c
+            cls_tab[1, k] = c
+            gs[G_NLOCAL] += 1
+            if gs[G_L] >= 0:
+                _create_edge(rf, ri, ef, ei, gs, pf, gs[G_L], c, pf[P_OMEGA0])
+            if o0 >= 0 and rf[RF_ALPHA, o0] >= a_high:
+                _create_edge(rf, ri, ef, ei, gs, pf, o0, c, pf[P_OMEGA0])
+            gs[G_L] = c
+    # 6. cross edges from the remembered mirrors (§5)
+    if a0 >= 0:
+        nb = pi[PI_B]
+        for mod in range(gs[G_NMODS]):
+            cnt = gs[pi[PI_OFF_BUNDLE_N] + mod]
+            for j in range(cnt):
+                _create_edge(rf, ri, ef, ei, gs, pf, gs[pi[PI_OFF_BUNDLE] + mod * nb + j], a0, pf[P_OMEGA0])
+            gs[pi[PI_OFF_BUNDLE_N] + mod] = 0
+    # remove decayed edges below omega_min: outputs and cross inputs of class k
+    r = cls_tab[0, k] if k < cls_tab.shape[1] else -1
+    while r >= 0:
+        e = ri[RI_FIRST_OUT, r]
+        while e >= 0:
+            nxt = ei[EI_NEXT_OUT, e]
+            if ef[EF_OMEGA, e] < pf[P_OMEGAMIN]:
+                _remove_edge(ri, ei, gs, e)
+            e = nxt
+        e = ri[RI_FIRST_IN, r]
+        while e >= 0:
+            nxt = ei[EI_NEXT_IN, e]
+            if ri[RI_MOD, ei[EI_SRC, e]] >= 0 and ef[EF_OMEGA, e] < pf[P_OMEGAMIN]:
+                _remove_edge(ri, ei, gs, e)
+            e = nxt
+        r = ri[RI_NEXT_CLS, r]
+    gf[GF_LAST_T] = t
+    _schedule(rf, ri, ef, ei, gs, gf, pi)
+    # outputs
+    m_pub = pi[PI_MPUB]
+    nh = min(gs[G_ACT_N], m_pub)
+    out_i[OI_NHYP] = nh
+    out_i[OI_CREATED] = created
+    out_i[OI_RECEPTORS] = gs[G_NLOCAL]
+    out_i[OI_EDGES] = gs[G_NEDGES]
+    out_f[OF_H] = gf[GF_H]
+    for j in range(nh):
+        rr = gs[off_act + j]
+        out_i[OI_FIXED + j] = rr
+        out_i[OI_FIXED + m_pub + j] = ri[RI_SENSORS, rr]
+        out_f[OF_FIXED + j] = rf[RF_ALPHA, rr]
+
+
+@kernel
+def feed_events_kernel(rf, ri, ef, ei, cls_tab, gs, gf, pf, pi, ts, ks, ss, poses, has_pose, out_i, out_f):  # type: ignore[no-untyped-def]
+    """Process events in order until done or out of room; returns how many.
+
+    Before each event, anticipated events due strictly before its time are
+    imagined (§4) and written to the event's output row.
+    """
+    xmax = np.zeros(max(pi[PI_MAXMODS], 1), dtype=np.float64)
+    n_mods = gs[G_NMODS]
+    need_edges = 3 + n_mods * pi[PI_B]
+    m_pub = pi[PI_MPUB]
+    pred_i = OI_FIXED + 2 * m_pub
+    pred_f = OF_FIXED + m_pub
+    for i in range(ts.shape[0]):
+        free_edges = ef.shape[1] - gs[G_HWM] + gs[G_NFREE]
+        if gs[G_NREC] + 1 > rf.shape[1] or free_edges < need_edges:
+            return i
+        npred = 0
+        while gs[G_NEXT_DST] >= 0 and gf[GF_NEXT_T] < ts[i]:
+            ta, rr, act, kept = _imagine(rf, ri, ef, ei, gs, gf, pf, pi, xmax)
+            out_f[i, pred_f + 2 * npred] = ta
+            out_f[i, pred_f + 2 * npred + 1] = act
+            out_i[i, pred_i + 2 * npred] = rr
+            out_i[i, pred_i + 2 * npred + 1] = 1 if kept else 0
+            npred += 1
+        out_i[i, OI_NPRED] = npred
+        _event(rf, ri, ef, ei, cls_tab, gs, gf, pf, pi, xmax, ts[i], ks[i], ss[i], poses[i], has_pose[i], out_i[i], out_f[i])
+    return ts.shape[0]
+
+
+@kernel
+def anticipate_kernel(rf, ri, ef, ei, gs, gf, pf, pi, now):  # type: ignore[no-untyped-def]
+    """Imagine the scheduled event if it is due before ``now``."""
+    xmax = np.zeros(max(pi[PI_MAXMODS], 1), dtype=np.float64)
+    if gs[G_NEXT_DST] < 0 or not gf[GF_NEXT_T] < now:
+        return False, 0.0, -1, 0.0, False
+    ta, r, act, kept = _imagine(rf, ri, ef, ei, gs, gf, pf, pi, xmax)
+    return True, ta, r, act, kept
+
+
+# --------------------------------------------------------------- storage
+class GraphStore:
+    """The graph's arrays, their growth, and the parameter arrays of the kernels."""
+
+    def __init__(self, p: Params, rec_cap: int = 64, edge_cap: int = 128) -> None:
+        self.p = p
+        self.pf = np.array(
+            [p.c_a, p.eps, p.c_r, p.alpha_high, p.alpha_low, p.omega_0, p.lambda_0, p.sigma_0,
+             p.sigma_min, p.p_max, p.c_d, p.c_lambda, p.c_t, p.omega_min, p.kappa_x, p.c_xd,
+             p.d_im],
+            dtype=np.float64,
+        )  # fmt: skip
+        off_act = G_FIXED
+        off_dream = off_act + p.m_keep
+        off_bundle = off_dream + p.max_imagined + 1
+        off_bundle_n = off_bundle + p.max_modalities * p.bundle
+        self.pi = np.array(
+            [p.m_keep, p.m_pub, p.max_imagined, p.bundle, p.max_modalities, int(p.anticipation),
+             off_act, off_dream, off_bundle, off_bundle_n],
+            dtype=np.int64,
+        )  # fmt: skip
+        self.gs = np.zeros(off_bundle_n + p.max_modalities, dtype=np.int64)
+        self.gs[[G_L, G_NEXT_DST, G_FREE]] = -1
+        self.gf = np.zeros(NGF, dtype=np.float64)
+        self.gf[GF_LAST_T] = -math.inf
+        self.gf[GF_NEXT_T] = math.nan
+        self.rf = np.zeros((NRF, rec_cap), dtype=np.float64)
+        self.ri = np.full((NRI, rec_cap), -1, dtype=np.int64)
+        self.ef = np.zeros((NEF, edge_cap), dtype=np.float64)
+        self.ei = np.full((NEI, edge_cap), -1, dtype=np.int32)
+        self.cls_tab = np.full((2, 64), -1, dtype=np.int64)
+
+    # sizes ------------------------------------------------------------------
+    @property
+    def n_receptors(self) -> int:
+        return int(self.gs[G_NREC])
+
+    def free_edges(self) -> int:
+        return int(self.ef.shape[1] - self.gs[G_HWM] + self.gs[G_NFREE])
+
+    def ensure(self, receptors: int = 0, edges: int = 0, max_cls: int = -1) -> None:
+        """Grow (by doubling) so that ``receptors`` more receptors and ``edges``
+        more edges fit, and class ``max_cls`` has a table entry."""
+        need = self.n_receptors + receptors
+        if need > self.rf.shape[1]:
+            cap = _doubled(self.rf.shape[1], need)
+            self.rf = _widen(self.rf, cap, 0.0)
+            self.ri = _widen(self.ri, cap, -1)
+        if edges > self.free_edges():
+            cap = _doubled(self.ef.shape[1], int(self.gs[G_HWM]) + edges)
+            self.ef = _widen(self.ef, cap, 0.0)
+            self.ei = _widen(self.ei, cap, -1)
+        if max_cls >= self.cls_tab.shape[1]:
+            self.cls_tab = _widen(self.cls_tab, _doubled(self.cls_tab.shape[1], max_cls + 1), -1)
+
+    def edges_per_event(self) -> int:
+        return 3 + int(self.gs[G_NMODS]) * self.p.bundle
+
+    def out_layout(self) -> tuple[int, int]:
+        """Widths of the per-event int and float output rows."""
+        mp, mi = self.p.m_pub, self.p.max_imagined
+        return OI_FIXED + 2 * mp + 2 * mi, OF_FIXED + mp + 2 * mi
+
+
+def _doubled(cap: int, need: int) -> int:
+    while cap < need:
+        cap *= 2
+    return cap
+
+
+def _widen(a: np.ndarray, cap: int, fill: float) -> np.ndarray:
+    out = np.full((a.shape[0], cap), fill, dtype=a.dtype)
+    out[:, : a.shape[1]] = a
+    return out

@@ -1,0 +1,111 @@
+"""Validation of everything a learner takes in; shared by both learners.
+
+Each check raises an :class:`~dtem.core.errors.InputError` subclass before
+any state is touched, so a rejected input leaves the learner unchanged.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+from .errors import InvalidRemoteError, InvalidSampleError, TimeOrderError
+from .types import Hypothesis, Pose, RemoteHypothesis
+
+__all__ = ["MAX_CLASS", "check_event", "check_pose", "check_remote", "check_time"]
+
+MAX_CLASS = (1 << 24) - 1
+"""Largest event class a learner takes (classes index a dense table)."""
+
+MAX_REMOTE_ENTRIES = 64
+
+
+def check_time(t: object, last: float | None) -> float:
+    try:
+        tf = float(t)  # type: ignore[arg-type]
+    except (TypeError, ValueError) as exc:
+        raise InvalidSampleError(f"time is not a number: {t!r}") from exc
+    if not math.isfinite(tf):
+        raise InvalidSampleError(f"time must be finite, got {tf}")
+    if last is not None and tf < last:
+        raise TimeOrderError(f"time went backwards: {tf!r} after {last!r}")
+    return tf
+
+
+def check_pose(pose: object) -> Pose | None:
+    if pose is None:
+        return None
+    try:
+        x, y, th = (float(v) for v in pose)  # type: ignore[attr-defined]
+    except (TypeError, ValueError) as exc:
+        raise InvalidSampleError(f"pose must be (x, y, theta), got {pose!r}") from exc
+    if not all(math.isfinite(v) for v in (x, y, th)):
+        raise InvalidSampleError(f"pose must be finite, got {pose!r}")
+    return (x, y, th)
+
+
+def check_event(
+    t: object, cls: object, similarity: object, pose: object, last: float | None
+) -> tuple[float, int, float, Pose | None]:
+    tf = check_time(t, last)
+    if isinstance(cls, bool) or not isinstance(cls, int):
+        try:
+            k = int(cls)  # type: ignore[call-overload]
+        except (TypeError, ValueError) as exc:
+            raise InvalidSampleError(f"event class must be an integer, got {cls!r}") from exc
+        if k != cls:
+            raise InvalidSampleError(f"event class must be an integer, got {cls!r}")
+    else:
+        k = cls
+    if not 0 <= k <= MAX_CLASS:
+        raise InvalidSampleError(f"event class must be in [0, {MAX_CLASS}], got {k}")
+    try:
+        s = float(similarity)  # type: ignore[arg-type]
+    except (TypeError, ValueError) as exc:
+        raise InvalidSampleError(f"similarity is not a number: {similarity!r}") from exc
+    if not 0.0 <= s <= 1.0:
+        raise InvalidSampleError(f"similarity must be in [0, 1], got {s}")
+    return tf, k, s, check_pose(pose)
+
+
+def check_remote(
+    modality: object,
+    own: str,
+    hypotheses: Sequence[RemoteHypothesis | Hypothesis],
+    t: object,
+    last: float | None,
+) -> tuple[list[RemoteHypothesis], float]:
+    if not isinstance(modality, str) or not modality:
+        raise InvalidRemoteError(f"remote modality must be a non-empty string, got {modality!r}")
+    if modality == own:
+        raise InvalidRemoteError(f"an activity list of this learner's own modality {own!r}")
+    if t is None:
+        tf = last if last is not None else 0.0
+    else:
+        try:
+            tf = float(t)  # type: ignore[arg-type]
+        except (TypeError, ValueError) as exc:
+            raise InvalidRemoteError(f"remote time is not a number: {t!r}") from exc
+        if not math.isfinite(tf):
+            raise InvalidRemoteError(f"remote time must be finite, got {tf}")
+    if len(hypotheses) > MAX_REMOTE_ENTRIES:
+        raise InvalidRemoteError(
+            f"remote list has {len(hypotheses)} entries, at most {MAX_REMOTE_ENTRIES}"
+        )
+    out: list[RemoteHypothesis] = []
+    seen: set[int] = set()
+    for h in hypotheses:
+        try:
+            rid, seq, act = int(h.id), int(h.seq_id), float(h.activity)
+            sensors = int(h.sensors)
+        except (AttributeError, TypeError, ValueError) as exc:
+            raise InvalidRemoteError(f"malformed remote hypothesis {h!r}: {exc}") from exc
+        if rid < 0 or rid in seen:
+            raise InvalidRemoteError(f"remote receptor id {rid} is negative or repeated")
+        if not (math.isfinite(act) and 0.0 <= act <= 1.0):
+            raise InvalidRemoteError(f"remote activity must be in [0, 1], got {act}")
+        if sensors < 1:
+            raise InvalidRemoteError(f"remote sensors must be >= 1, got {sensors}")
+        seen.add(rid)
+        out.append(RemoteHypothesis(rid, seq, act, sensors))
+    return out, tf

@@ -1,0 +1,310 @@
+"""The learner of one mapper node: preprocessing → clustering → event graph.
+
+A pure function of its input stream: no clock, no randomness, no I/O. The
+numba kernels in :mod:`.clustering` and :mod:`.graph` do the work; this class
+validates inputs (raising :mod:`.errors` exceptions before any state changes),
+grows storage, and turns kernel outputs into :class:`~.types.Update` values.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from . import graph as g
+from .clustering import Clusterer
+from .errors import InvalidRemoteError, InvalidSampleError
+from .inputs import MAX_CLASS, check_event, check_pose, check_remote, check_time
+from .params import Params
+from .preprocess import Preprocessor, check_sample
+from .types import Hypothesis, Pose, Prediction, RemoteHypothesis, Update
+
+__all__ = ["Learner"]
+
+
+class Learner:
+    """Clustering plus temporal event graph for one modality.
+
+    Parameters
+    ----------
+    params
+        All parameters; ``params.modality(modality)`` picks preprocessing and
+        clustering for this modality.
+    modality
+        Name of the modality this learner maps (e.g. ``"laser_left"``).
+    """
+
+    def __init__(self, params: Params | None = None, *, modality: str) -> None:
+        if not isinstance(modality, str) or not modality:
+            raise InvalidRemoteError(f"modality must be a non-empty string, got {modality!r}")
+        self.params = params or Params()
+        self.modality = modality
+        mp = self.params.modality(modality)
+        self._pre = Preprocessor(mp.preprocess)
+        self._clusterer = Clusterer(mp.clustering)
+        self._g = g.GraphStore(self.params)
+        self._remote_index: dict[str, int] = {}
+        self._mirror_of: dict[tuple[int, int], int] = {}  # (mod, remote id) -> index
+        # per receptor index, for building hypotheses without touching arrays
+        self._rec_id: list[int] = []
+        self._rec_seq: list[int] = []
+        self._rec_pose: list[Pose | None] = []
+        self.sample_dim: int | None = None
+        self.last_time: float | None = None
+        self.samples = 0
+        self._wi, self._wf = self._g.out_layout()
+
+    # ------------------------------------------------------------- inputs
+    @property
+    def next_anticipation(self) -> float | None:
+        """Time of the next anticipated event, or None."""
+        if self._g.gs[g.G_NEXT_DST] < 0:
+            return None
+        return float(self._g.gf[g.GF_NEXT_T])
+
+    def feed_sample(self, t: float, x: object, pose: Pose | None = None) -> Update | None:
+        """Cluster one raw sample; return the event's update, or None if no event.
+
+        ``x`` has shape ``(d,)``; ``d`` is fixed by the first sample.
+        """
+        tf = check_time(t, self.last_time)
+        arr = check_sample(x, self.sample_dim)
+        v = self._pre.transform(arr)
+        pose = check_pose(pose)
+        self.sample_dim = arr.size
+        self.samples += 1
+        self.last_time = tf
+        ev = self._clusterer.step(self._pre.push(v))
+        if ev is None:
+            return None
+        return self._run(np.array([tf]), np.array([ev[0]], dtype=np.int64),
+                         np.array([ev[1]]), [pose])[0]  # fmt: skip
+
+    def feed_event(self, t: float, cls: int, similarity: float, pose: Pose | None = None) -> Update:
+        """Feed one pre-computed event (a cluster transition)."""
+        tf, k, s, ps = check_event(t, cls, similarity, pose, self.last_time)
+        self.last_time = tf
+        return self._run(np.array([tf]), np.array([k], dtype=np.int64), np.array([s]), [ps])[0]
+
+    def feed_events(
+        self, t: object, cls: object, similarity: object, pose: object = None
+    ) -> list[Update]:
+        """Feed many events at once: ``t``, ``cls``, ``similarity`` of shape ``(n,)``,
+        ``pose`` None or ``(n, 3)``. One kernel call for the batch (plus one per
+        storage doubling). The whole batch is validated before any is fed."""
+        ts = np.ascontiguousarray(t, dtype=np.float64).reshape(-1)
+        n = ts.size
+        try:
+            ks_raw = np.asarray(cls)
+            ks = ks_raw.astype(np.int64).reshape(-1)
+            ss = np.ascontiguousarray(similarity, dtype=np.float64).reshape(-1)
+        except (TypeError, ValueError) as exc:
+            raise InvalidSampleError(f"events are not numeric: {exc}") from exc
+        if ks.size != n or ss.size != n:
+            raise InvalidSampleError(f"t, cls, similarity differ in length: {n}, {ks.size}, {ss.size}")
+        if n == 0:
+            return []
+        if not np.all(np.isfinite(ts)):
+            raise InvalidSampleError("event times must be finite")
+        prev = ts[0] if self.last_time is None else self.last_time
+        if ts[0] < prev or np.any(np.diff(ts) < 0):
+            from .errors import TimeOrderError
+
+            raise TimeOrderError("event times must not go backwards")
+        if not np.array_equal(ks, ks_raw.reshape(-1)) or ks.min() < 0 or ks.max() > MAX_CLASS:
+            raise InvalidSampleError(f"event classes must be integers in [0, {MAX_CLASS}]")
+        if not np.all((ss >= 0.0) & (ss <= 1.0)):
+            raise InvalidSampleError("similarities must be in [0, 1]")
+        poses: list[Pose | None]
+        if pose is None:
+            poses = [None] * n
+        else:
+            pa = np.asarray(pose, dtype=np.float64)
+            if pa.shape != (n, 3) or not np.all(np.isfinite(pa)):
+                raise InvalidSampleError(f"poses must be finite with shape ({n}, 3)")
+            poses = [(float(a), float(b), float(c)) for a, b, c in pa.tolist()]
+        self.last_time = float(ts[-1])
+        return self._run(ts, ks, ss, poses)
+
+    def _run(self, ts: np.ndarray, ks: np.ndarray, ss: np.ndarray,
+             poses: list[Pose | None]) -> list[Update]:  # fmt: skip
+        st = self._g
+        n = ts.size
+        pa = np.zeros((n, 3), dtype=np.float64)
+        has = np.zeros(n, dtype=np.int64)
+        for i, ps in enumerate(poses):
+            if ps is not None:
+                pa[i] = ps
+                has[i] = 1
+        out_i = np.zeros((n, self._wi), dtype=np.int64)
+        out_f = np.zeros((n, self._wf), dtype=np.float64)
+        st.ensure(max_cls=int(ks.max()))
+        done = 0
+        while done < n:
+            # room for a doubling's worth of events, at least one
+            st.ensure(receptors=min(n - done, max(1, st.n_receptors)),
+                      edges=st.edges_per_event() * min(n - done, max(1, st.n_receptors)))  # fmt: skip
+            k = g.feed_events_kernel(
+                st.rf, st.ri, st.ef, st.ei, st.cls_tab, st.gs, st.gf, st.pf, st.pi,
+                ts[done:], ks[done:], ss[done:], pa[done:], has[done:],
+                out_i[done:], out_f[done:],
+            )  # fmt: skip
+            done += int(k)
+        return self._updates(ts, ks, ss, poses, out_i, out_f)
+
+    def _updates(self, ts: np.ndarray, ks: np.ndarray, ss: np.ndarray, poses: list[Pose | None],
+                 out_i: np.ndarray, out_f: np.ndarray) -> list[Update]:  # fmt: skip
+        mp = self.params.m_pub
+        oi = out_i.tolist()
+        of = out_f.tolist()
+        tl, kl, sl = ts.tolist(), ks.tolist(), ss.tolist()
+        rid, rseq, rpose = self._rec_id, self._rec_seq, self._rec_pose
+        hi, hs, pi_, pf_ = g.OI_FIXED, g.OI_FIXED + mp, g.OI_FIXED + 2 * mp, g.OF_FIXED + mp
+        updates = []
+        for i in range(len(tl)):
+            row, frow = oi[i], of[i]
+            created = row[g.OI_CREATED]
+            if created >= 0:
+                self._note_receptor(created, poses[i])
+            hyps = tuple(
+                Hypothesis(rid[r], rseq[r], frow[g.OF_FIXED + j], rpose[r], row[hs + j])
+                for j, r in enumerate(row[hi : hi + row[g.OI_NHYP]])
+            )
+            imagined: tuple[Prediction, ...] = ()
+            if row[g.OI_NPRED]:
+                imagined = tuple(
+                    self._prediction(frow[pf_ + 2 * q], row[pi_ + 2 * q], frow[pf_ + 2 * q + 1],
+                                     bool(row[pi_ + 2 * q + 1]))  # fmt: skip
+                    for q in range(row[g.OI_NPRED])
+                )
+            updates.append(Update(
+                tl[i], kl[i], sl[i], poses[i], hyps, frow[g.OF_H],
+                None if created < 0 else rid[created],
+                row[g.OI_RECEPTORS], row[g.OI_EDGES], imagined,
+            ))  # fmt: skip
+        return updates
+
+    def _note_receptor(self, index: int, pose: Pose | None) -> None:
+        while len(self._rec_id) <= index:
+            self._rec_id.append(-1)
+            self._rec_seq.append(-1)
+            self._rec_pose.append(None)
+        self._rec_id[index] = int(self._g.ri[g.RI_ID, index])
+        self._rec_seq[index] = int(self._g.ri[g.RI_SEQ, index])
+        self._rec_pose[index] = pose
+
+    def _prediction(self, t: float, r: int, activity: float, kept: bool) -> Prediction:
+        ri = self._g.ri
+        return Prediction(t, int(ri[g.RI_ID, r]), int(ri[g.RI_SEQ, r]), int(ri[g.RI_CLS, r]),
+                          activity, kept)  # fmt: skip
+
+    def feed_remote(
+        self,
+        modality: str,
+        hypotheses: Sequence[RemoteHypothesis | Hypothesis],
+        t: float | None = None,
+    ) -> None:
+        """Another modality's activity list → its mirror receptors (ALGORITHM §5).
+
+        ``t`` is the time of the remote event (shared clock) or of receipt;
+        by default the time of this learner's last input.
+        """
+        hyps, tl = check_remote(modality, self.modality, hypotheses, t, self.last_time)
+        mod = self._remote_index.get(modality)
+        if mod is None:
+            if len(self._remote_index) >= self.params.max_modalities:
+                raise InvalidRemoteError(
+                    f"too many remote modalities (max {self.params.max_modalities})"
+                )
+            mod = self._remote_index[modality] = len(self._remote_index)
+            self._g.gs[g.G_NMODS] = len(self._remote_index)
+        st = self._g
+        st.ensure(receptors=len(hyps))
+        best, best_alpha = -1, -math.inf
+        for h in hyps:
+            idx = self._mirror_of.get((mod, h.id))
+            if idx is None:
+                idx = st.n_receptors
+                st.gs[g.G_NREC] += 1
+                st.rf[:, idx] = 0.0
+                st.ri[:, idx] = -1
+                st.ri[g.RI_CLS, idx] = -1
+                st.ri[g.RI_N, idx] = 0
+                st.ri[g.RI_ID, idx] = h.id
+                st.ri[g.RI_MOD, idx] = mod
+                st.ri[g.RI_SENSORS, idx] = 1
+                st.ri[g.RI_HASPOSE, idx] = 0
+                self._mirror_of[(mod, h.id)] = idx
+            st.rf[g.RF_ALPHA, idx] = h.activity
+            st.rf[g.RF_T, idx] = tl
+            st.ri[g.RI_SEQ, idx] = h.seq_id
+            if h.activity > best_alpha:
+                best, best_alpha = idx, h.activity
+        if best >= 0:
+            b, off, off_n = self.params.bundle, int(st.pi[g.PI_OFF_BUNDLE]), int(st.pi[g.PI_OFF_BUNDLE_N])
+            cnt = int(st.gs[off_n + mod])
+            row = off + mod * b
+            if cnt == b:  # keep the last B lists: drop the oldest
+                st.gs[row : row + b - 1] = st.gs[row + 1 : row + b].copy()
+                cnt -= 1
+            st.gs[row + cnt] = best
+            st.gs[off_n + mod] = cnt + 1
+
+    def anticipate(self, now: float) -> Prediction | None:
+        """Imagine the earliest anticipated event due before ``now`` (ALGORITHM §4).
+
+        Returns its prediction, or None when nothing is due; call until None.
+        """
+        tf = check_time(now, None)
+        st = self._g
+        due, ta, r, act, kept = g.anticipate_kernel(st.rf, st.ri, st.ef, st.ei, st.gs, st.gf,
+                                                    st.pf, st.pi, tf)  # fmt: skip
+        if not due:
+            return None
+        return self._prediction(float(ta), int(r), float(act), bool(kept))
+
+    # ------------------------------------------------------------- output
+    def stats(self) -> dict[str, int]:
+        gs = self._g.gs
+        return {
+            "receptors": int(gs[g.G_NLOCAL]),
+            "mirrors": int(gs[g.G_NREC] - gs[g.G_NLOCAL]),
+            "edges": int(gs[g.G_NEDGES]),
+            "cross_edges": int(gs[g.G_NCROSS]),
+            "clusters": self._clusterer.n_centres,
+            "events": int(gs[g.G_N]),
+            "samples": self.samples,
+        }
+
+    @property
+    def remote_modalities(self) -> list[str]:
+        """Remote modalities in the order they were first heard."""
+        return sorted(self._remote_index, key=self._remote_index.__getitem__)
+
+    def to_bytes(self) -> bytes:
+        """The whole state as one msgpack snapshot (see :mod:`.snapshot`)."""
+        from .snapshot import encode
+
+        return encode(self)
+
+    @classmethod
+    def from_bytes(cls, data: bytes) -> Learner:
+        """Restore a learner from :meth:`to_bytes`; bit for bit the same state."""
+        from .snapshot import decode
+
+        return decode(data)
+
+    def to_json(self) -> dict[str, Any]:
+        """The map as JSON-ready receptors, edges and cross edges."""
+        from .export import map_json
+
+        return map_json(self)
+
+    def to_graphml(self) -> str:
+        """The map as GraphML (loadable by networkx)."""
+        from .export import map_graphml
+
+        return map_graphml(self)

@@ -1,0 +1,81 @@
+"""Per-modality preprocessing: raw sample → the vector that is clustered.
+
+Shared by the numba learner and the reference, so both cluster the very same
+vectors. Pure numpy; the only state is the smoothing window.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import InvalidSampleError
+from .params import PreprocessParams
+
+__all__ = ["Preprocessor", "check_sample"]
+
+F64 = NDArray[np.float64]
+
+
+def check_sample(x: object, dim: int | None) -> F64:
+    """Return ``x`` as a finite 1-D float64 array of length ``dim`` (if set).
+
+    Raises
+    ------
+    InvalidSampleError
+        If ``x`` is not numeric, not 1-D, has NaN/inf, or the wrong length.
+    """
+    try:
+        arr = np.asarray(x, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InvalidSampleError(f"sample is not numeric: {exc}") from exc
+    if arr.ndim != 1 or arr.size == 0:
+        raise InvalidSampleError(f"sample must be a non-empty 1-D array, got shape {arr.shape}")
+    if dim is not None and arr.size != dim:
+        raise InvalidSampleError(f"sample has {arr.size} values, this modality takes {dim}")
+    if not np.all(np.isfinite(arr)):
+        bad = int(np.count_nonzero(~np.isfinite(arr)))
+        raise InvalidSampleError(f"sample has {bad} non-finite value(s) (NaN or inf)")
+    return arr
+
+
+class Preprocessor:
+    """Turns raw samples into clustering vectors; see :class:`PreprocessParams`."""
+
+    def __init__(self, params: PreprocessParams) -> None:
+        self.params = params
+        self._window: list[F64] = []
+
+    def out_dim(self, in_dim: int) -> int:
+        return in_dim if self.params.kind == "none" else self.params.bins
+
+    def transform(self, x: F64) -> F64:
+        """The vector of one checked sample, without touching the window."""
+        p = self.params
+        if p.kind == "none":
+            return x / p.scale
+        r = np.clip(x, 0.0, p.max_range)
+        if p.kind == "sectors":
+            edges = (np.arange(p.bins + 1) * r.size) // p.bins
+            sums = np.add.reduceat(r, edges[:-1]) if r.size >= p.bins else None
+            if sums is None:
+                raise InvalidSampleError(f"sample has {r.size} values, fewer than {p.bins} sectors")
+            return np.asarray(sums / np.diff(edges) / p.max_range, dtype=np.float64)
+        q = np.quantile(r, np.linspace(0.0, 1.0, p.bins))
+        return np.asarray(q / p.max_range, dtype=np.float64)
+
+    def push(self, v: F64) -> F64:
+        """Add ``v`` to the smoothing window and return the smoothed vector."""
+        if self.params.smooth <= 1:
+            return v
+        self._window.append(v)
+        if len(self._window) > self.params.smooth:
+            self._window.pop(0)
+        return np.asarray(np.mean(self._window, axis=0), dtype=np.float64)
+
+    # snapshot support
+    def state(self) -> list[F64]:
+        return [w.copy() for w in self._window]
+
+    def restore(self, window: list[F64]) -> None:
+        self._window = [np.asarray(w, dtype=np.float64) for w in window]
