@@ -1,0 +1,686 @@
+"""A mapper node: one modality's learner on the mesh.
+
+Threads: transport callbacks only enqueue into one queue; one learner thread
+owns the learner and every counter, and does all decoding, learning,
+publishing and replying. Nothing else touches the state, so there are no
+locks around it.
+
+Inputs (``dtem/<m>/<mod>/samples``): samples, pre-computed events, landmarks.
+Fusion: the other modalities' activity lists (``dtem/<m>/*/activity``) are
+buffered and applied just before the next own input. A sample carrying
+``sync`` (a lock-step feeder, see docs/architecture.md) waits until the named
+numbers of lists have arrived, and exactly those are applied, in the order of
+``(t, modality)``; with ``clock="source"`` each with its own time. That makes
+the mesh compute :func:`dtem.core.fusion.run_fused`.
+"""
+
+from __future__ import annotations
+
+import enum
+import logging
+import queue
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any, Literal, Protocol
+
+import msgpack
+
+from dtem import schemas as w
+from dtem.core import Learner, Params
+from dtem.core.errors import DtemError, InputError, SnapshotError, TimeOrderError
+from dtem.core.types import Hypothesis, Pose, Prediction, RemoteHypothesis, Update
+
+from . import keys
+from .transport import Closeable, Incoming, IncomingQuery, Publisher, Transport
+
+__all__ = ["LearnerLike", "MapperNode", "NodeConfig", "NodeError"]
+
+log = logging.getLogger("dtem.mesh.node")
+
+Clock = Literal["source", "receipt"]
+
+
+class NodeError(DtemError):
+    """A node cannot start (bad configuration)."""
+
+
+class LearnerLike(Protocol):
+    """The learner API a node drives (:class:`dtem.core.Learner` and the reference)."""
+
+    params: Params
+
+    def feed_sample(self, t: float, x: Any, pose: Pose | None = None) -> Update | None: ...
+    def feed_event(
+        self, t: float, cls: int, similarity: float, pose: Pose | None = None
+    ) -> Update: ...
+    def feed_remote(
+        self,
+        modality: str,
+        hypotheses: Sequence[RemoteHypothesis | Hypothesis],
+        t: float | None = None,
+    ) -> None: ...
+    def anticipate(self, now: float) -> Prediction | None: ...
+    @property
+    def next_anticipation(self) -> float | None: ...
+    def to_bytes(self) -> bytes: ...
+    def stats(self) -> dict[str, int]: ...
+    def to_graphml(self) -> str: ...
+    def to_json(self) -> dict[str, Any]: ...
+
+
+@dataclass(frozen=True)
+class NodeConfig:
+    """How a node runs (``dtem node`` flags)."""
+
+    mesh: str
+    modality: str
+    clock: Clock = "source"
+    restore: bool = True
+    snapshot_every: float | None = 60.0
+    """Seconds between periodic snapshots (None: only on request and at exit)."""
+    restore_timeout: float = 2.0
+    """How long to wait for a storage to answer at start."""
+    sync_timeout: float = 10.0
+    """How long a lock-step sample waits for its lists before going ahead."""
+    heartbeat: float = 0.5
+    max_payload: int = w.MAX_PAYLOAD
+    max_queued: int = 200_000
+    """Inputs queued beyond this are dropped (reason ``overload``)."""
+    progress_every: int = 512
+    """Publish progress at least every this many processed inputs under load."""
+
+
+class _Kind(enum.IntEnum):
+    INPUT = 0
+    REMOTE = 1
+    LIVE = 2
+    MAP = 3
+    STATUS = 4
+    STOP = 5
+
+
+_Input = w.Sample | w.Event | w.Landmark
+_INPUT_TYPES: tuple[type[_Input], ...] = (w.Sample, w.Event, w.Landmark)
+
+
+@dataclass
+class _Remote:
+    msg: w.ActivityList
+    t_receipt: float | None
+
+
+class MapperNode:
+    """One modality's mapper on a mesh.
+
+    ``start()`` restores (unless told not to), declares everything and starts
+    the learner thread; ``stop()`` writes a final snapshot and leaves.
+    """
+
+    def __init__(
+        self,
+        transport: Transport,
+        config: NodeConfig,
+        *,
+        params: Params | None = None,
+        learner_factory: Callable[[Params | None, str], LearnerLike] | None = None,
+        learner_loader: Callable[[bytes], LearnerLike] | None = None,
+    ) -> None:
+        keys.check_name(config.mesh, "mesh")
+        keys.check_name(config.modality, "modality")
+        self.tp = transport
+        self.cfg = config
+        self.params = params
+        self._factory = learner_factory or (lambda p, m: Learner(p, modality=m))
+        self._loader = learner_loader or Learner.from_bytes
+        m, mod = config.mesh, config.modality
+        self.zid = transport.zid
+        self._q: queue.SimpleQueue[tuple[_Kind, Any]] = queue.SimpleQueue()
+        self._handles: list[Closeable] = []
+        self._pubs: dict[str, Publisher] = {}
+        self._key_maps = keys.maps(m, mod)
+        self._thread: threading.Thread | None = None
+        self._stopped = threading.Event()
+        self._dropped = 0  # written by callbacks only (a GIL-atomic += on an int)
+        # ---- state owned by the learner thread
+        self.learner: LearnerLike = self._factory(params, mod)
+        self.restored = False
+        self.labels: dict[str, int] = {}
+        self.samples = 0
+        self.events = 0
+        self.lists_out = 0
+        self.lists_in = 0
+        self.predictions = 0
+        self.snapshots = 0
+        self.rejected: dict[str, int] = {}
+        self.peers: dict[str, set[str]] = {}
+        self.peers_seen: set[str] = set()
+        self.last_event_t: float | None = None
+        self.last_t: float | None = None  # last processed input time
+        self._last_in_t: float | None = None  # last accepted (queued) input time
+        self._last_mono = time.monotonic()
+        self._seq: int | None = None
+        self._pending: deque[tuple[w.Sample | w.Event | w.Landmark, float]] = deque()
+        self._remote: dict[str, deque[_Remote]] = {}
+        self._recv: dict[str, tuple[str, int]] = {}  # modality -> (zid, lists received)
+        self._synced: set[str] = set()  # modalities the last lock-step input named
+        self._snap_mono: float | None = None
+        self._start_mono = time.monotonic()
+        self._rate: deque[tuple[float, int, int]] = deque(maxlen=16)
+        self._since_progress = 0
+        self._dirty = False
+
+    # ----------------------------------------------------------------- lifecycle
+    def start(self) -> None:
+        """Restore, declare publishers, subscribers, queryables and the liveliness
+        token, then start the learner thread."""
+        m, mod = self.cfg.mesh, self.cfg.modality
+        if self.cfg.restore:
+            self._restore()
+        for name, key in (
+            ("events", keys.events(m, mod)),
+            ("activity", keys.activity(m, mod)),
+            ("prediction", keys.prediction(m, mod)),
+            ("progress", keys.progress(m, mod)),
+            ("maps", self._key_maps),
+        ):
+            self._pubs[name] = self.tp.publisher(key)
+        enq = self._q.put
+        limit = self.cfg.max_queued
+
+        def on_input(s: Incoming) -> None:
+            if self._q.qsize() >= limit:
+                self._dropped += 1
+            else:
+                enq((_Kind.INPUT, s))
+
+        own_activity = keys.activity(m, mod)
+
+        def on_remote(s: Incoming) -> None:
+            if s.key != own_activity:
+                enq((_Kind.REMOTE, s))
+
+        self._handles += [
+            self.tp.subscribe(keys.samples(m, mod), on_input),
+            self.tp.subscribe(keys.activity_all(m), on_remote),
+            self.tp.serve(keys.map_(m, mod), lambda q: enq((_Kind.MAP, q))),
+            self.tp.serve(keys.status(m, mod), lambda q: enq((_Kind.STATUS, q))),
+            self.tp.watch(keys.nodes_all(m), lambda k, a: enq((_Kind.LIVE, (k, a)))),
+        ]
+        self._handles.append(self.tp.token(keys.node_token(m, mod, self.zid)))
+        self._thread = threading.Thread(target=self._loop, name=f"dtem-{mod}", daemon=True)
+        self._thread.start()
+        log.info("node %s/%s up (zid %s, clock %s)", m, mod, self.zid, self.cfg.clock)
+
+    def stop(self, *, timeout: float = 30.0) -> None:
+        """Write a final snapshot, undeclare everything and join the learner thread."""
+        if self._thread is None:
+            return
+        self._q.put((_Kind.STOP, None))
+        self._thread.join(timeout)
+        self._thread = None
+        for h in reversed(self._handles):
+            h.close()
+        self._handles.clear()
+        for p in self._pubs.values():
+            p.close()
+        self._pubs.clear()
+
+    @property
+    def running(self) -> bool:
+        return self._thread is not None and not self._stopped.is_set()
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Block until the learner thread has ended (after :meth:`stop`)."""
+        return self._stopped.wait(timeout)
+
+    # ----------------------------------------------------------------- restore
+    def _restore(self) -> None:
+        key = self._key_maps
+        if not self.tp.wait_queryable(key, self.cfg.restore_timeout):
+            log.info("no storage answers %s: starting a new map", key)
+            return
+        for r in self.tp.get(key, timeout=self.cfg.restore_timeout):
+            if not r.ok:
+                continue
+            try:
+                snap = w.decode(r.payload, (w.Snapshot,), max_size=None)
+                if snap.header.modality != self.cfg.modality:
+                    raise w.MessageError(f"snapshot of modality {snap.header.modality!r}")
+                lrn = self._loader(snap.learner)
+            except (InputError, SnapshotError) as exc:
+                log.warning("snapshot at %s not restored: %s", key, exc)
+                continue
+            self.learner = lrn
+            self.labels = dict(snap.header.labels)
+            self.samples = snap.header.samples
+            self.last_t = self._last_in_t = snap.header.t
+            self.events = int(snap.header.counts.get("events", 0))
+            self.restored = True
+            log.info("restored %s: %s", key, lrn.stats())
+            return
+
+    # ----------------------------------------------------------------- the loop
+    def _loop(self) -> None:
+        try:
+            while True:
+                try:
+                    kind, item = self._q.get(timeout=self._wake_in())
+                except queue.Empty:
+                    kind, item = None, None
+                if kind is _Kind.STOP:
+                    break
+                if kind is not None:
+                    self._handle(kind, item)
+                self._advance()
+                if self._q.empty():
+                    if self._dirty:
+                        self._publish_progress()
+                    self._timers()
+                elif self._since_progress >= self.cfg.progress_every:
+                    self._publish_progress()
+            self._advance(force=True)
+            self._final()
+        except Exception:  # the thread must not die silently
+            log.exception("learner thread failed")
+            raise
+        finally:
+            self._stopped.set()
+
+    def _wake_in(self) -> float:
+        now = time.monotonic()
+        wake = self.cfg.heartbeat
+        if self._pending:
+            wake = min(wake, 0.05)
+        if self.cfg.clock == "receipt":
+            na = self.learner.next_anticipation
+            if na is not None and self.last_t is not None:
+                wake = min(wake, max(0.0, (na - self.last_t) - (now - self._last_mono)))
+        return max(wake, 0.0005)
+
+    def _handle(self, kind: _Kind, item: Any) -> None:
+        if kind is _Kind.INPUT:
+            self._on_input(item)
+        elif kind is _Kind.REMOTE:
+            self._on_remote(item)
+        elif kind is _Kind.LIVE:
+            self._on_live(*item)
+        elif kind is _Kind.MAP:
+            self._answer(item, self._on_map)
+        elif kind is _Kind.STATUS:
+            self._answer(item, lambda q: q.reply(q.key, w.encode(self.status())))
+
+    # ----------------------------------------------------------------- inputs
+    def _reject(self, reason: str, detail: str, key: str) -> None:
+        n = self.rejected.get(reason, 0) + 1
+        self.rejected[reason] = n
+        if n <= 10 or n % 1000 == 0:
+            log.warning("rejected input on %s (%s, #%d): %s", key, reason, n, detail)
+        self._dirty = True
+
+    def _on_input(self, s: Incoming) -> None:
+        if s.delete:
+            return
+        try:
+            msg: _Input = w.decode(s.payload, _INPUT_TYPES, max_size=self.cfg.max_payload)
+        except InputError as exc:
+            self._reject(exc.reason, str(exc), s.key)
+            self._done_input(None)
+            return
+        if self._last_in_t is not None and msg.t < self._last_in_t:
+            why = f"time went backwards: {msg.t!r} after {self._last_in_t!r}"
+            self._reject(TimeOrderError.reason, why, s.key)
+            self._done_input(getattr(msg, "seq", None))
+            return
+        self._last_in_t = msg.t
+        self._pending.append((msg, time.monotonic()))
+
+    def _on_remote(self, s: Incoming) -> None:
+        if s.delete:
+            return
+        try:
+            msg = w.decode(s.payload, (w.ActivityList,), max_size=self.cfg.max_payload)
+            if (
+                msg.modality == self.cfg.modality
+                or keys.activity(self.cfg.mesh, msg.modality) != s.key
+            ):
+                raise w.MessageError(f"list of {msg.modality!r} published on {s.key}")
+        except InputError as exc:
+            self._reject(exc.reason, str(exc), s.key)
+            return
+        zid, n = self._recv.get(msg.modality, (msg.zid, 0))
+        if zid != msg.zid:  # the sender restarted: its numbering starts again
+            n = 0
+        if msg.seq != n:
+            log.warning("list %s#%d from %s after %d lists", msg.modality, msg.seq, msg.zid, n)
+        self._recv[msg.modality] = (msg.zid, msg.seq + 1)
+        self.lists_in += 1
+        self.peers_seen.add(msg.modality)
+        self._remote.setdefault(msg.modality, deque()).append(_Remote(msg, self._stream_now()))
+
+    def _stream_now(self) -> float | None:
+        if self.last_t is None:
+            return None
+        return self.last_t + (time.monotonic() - self._last_mono)
+
+    def _ready(self, msg: w.Sample | w.Event | w.Landmark) -> bool:
+        sync = getattr(msg, "sync", None)
+        if not sync:
+            return True
+        for mod, need in sync.items():
+            if mod == self.cfg.modality:
+                continue
+            _, got = self._recv.get(mod, ("", 0))
+            if got < need:
+                return False
+        return True
+
+    def _advance(self, *, force: bool = False) -> None:
+        """Process the pending inputs that may go (all of them with ``force``)."""
+        while self._pending:
+            msg, since = self._pending[0]
+            if not (force or self._ready(msg)):
+                if time.monotonic() - since < self.cfg.sync_timeout:
+                    break
+                self._reject("sync_timeout", f"lists {msg.sync} not all arrived", "sync")  # type: ignore[union-attr]
+            self._pending.popleft()
+            self._apply_remote(getattr(msg, "sync", None))
+            self._process(msg)
+        # with the source clock a list may wait for the next own input (it carries
+        # its own time); applying it earlier could put it before an input of its
+        # own time, which the fused semantics forbid
+        if not self._pending and self._remote and self.cfg.clock == "receipt":
+            self._apply_remote(None, idle=True)
+
+    def _apply_remote(self, sync: dict[str, int] | None, *, idle: bool = False) -> None:
+        """Feed buffered lists: for modalities ``sync`` names, those numbered below
+        its count; for the others, all. When ``idle``, lists of modalities the last
+        lock-step input named stay for the next one."""
+        batch: list[_Remote] = []
+        for mod, buf in self._remote.items():
+            if idle and mod in self._synced:
+                continue
+            if sync is not None and mod in sync:
+                need = sync[mod]
+                while buf and buf[0].msg.seq < need:
+                    batch.append(buf.popleft())
+            else:
+                batch.extend(buf)
+                buf.clear()
+        if sync is not None:
+            self._synced = set(sync)
+        if not batch:
+            return
+        batch.sort(key=lambda r: (r.msg.t, r.msg.modality))
+        for r in batch:
+            entries = [
+                RemoteHypothesis(h.id, h.seq_id, h.activity, h.sensors) for h in r.msg.hypotheses
+            ]
+            t = r.msg.t if self.cfg.clock == "source" else r.t_receipt
+            try:
+                self.learner.feed_remote(r.msg.modality, entries, t)
+            except InputError as exc:
+                self._reject(exc.reason, str(exc), keys.activity(self.cfg.mesh, r.msg.modality))
+
+    def _process(self, msg: w.Sample | w.Event | w.Landmark) -> None:
+        lrn = self.learner
+        try:
+            if isinstance(msg, w.Sample):
+                u = lrn.feed_sample(msg.t, msg.x, msg.pose)
+            elif isinstance(msg, w.Event):
+                u = lrn.feed_event(msg.t, msg.cls, msg.similarity, msg.pose)
+            else:
+                cls = self.labels.setdefault(msg.label, len(self.labels))
+                u = lrn.feed_event(msg.t, cls, 1.0, msg.pose)
+        except InputError as exc:
+            self._reject(exc.reason, str(exc), keys.samples(self.cfg.mesh, self.cfg.modality))
+            self._done_input(getattr(msg, "seq", None))
+            return
+        self.samples += 1
+        self.last_t = msg.t
+        self._last_mono = time.monotonic()
+        if u is not None:
+            self._publish_update(u)
+        self._done_input(getattr(msg, "seq", None))
+        if self.cfg.clock == "receipt":
+            self._anticipate()
+
+    def _done_input(self, seq: int | None) -> None:
+        if seq is not None:
+            self._seq = seq if self._seq is None else max(self._seq, seq)
+        self._since_progress += 1
+        self._dirty = True
+
+    def _publish_update(self, u: Update) -> None:
+        m = self.cfg.modality
+        self.events += 1
+        self.last_event_t = u.t
+        self._pubs["events"].put(
+            w.encode(
+                w.Event(
+                    t=u.t,
+                    cls=u.cls,
+                    similarity=u.similarity,
+                    pose=u.pose,
+                    modality=m,
+                    n=self.events,
+                    created=u.created,
+                    continuity=u.continuity,
+                )
+            )
+        )
+        entries = [
+            w.HypothesisEntry(
+                id=h.id, seq_id=h.seq_id, activity=h.activity, sensors=h.sensors, pose=h.pose
+            )
+            for h in u.hypotheses
+        ]
+        self._pubs["activity"].put(
+            w.encode(
+                w.ActivityList(
+                    modality=m,
+                    zid=self.zid,
+                    seq=self.lists_out,
+                    t=u.t,
+                    receptors=u.receptors,
+                    continuity=u.continuity,
+                    hypotheses=entries,
+                )
+            )
+        )
+        self.lists_out += 1
+        for p in u.imagined:
+            self._publish_prediction(p)
+
+    def _publish_prediction(self, p: Prediction) -> None:
+        self.predictions += 1
+        self._pubs["prediction"].put(
+            w.encode(
+                w.Prediction(
+                    modality=self.cfg.modality,
+                    t=p.t,
+                    id=p.id,
+                    seq_id=p.seq_id,
+                    cls=p.cls,
+                    activity=p.activity,
+                    kept=p.kept,
+                )
+            )
+        )
+
+    def _anticipate(self) -> None:
+        now = self._stream_now()
+        if now is None:
+            return
+        while (p := self.learner.anticipate(now)) is not None:
+            self._publish_prediction(p)
+
+    # ----------------------------------------------------------------- discovery
+    def _on_live(self, key: str, alive: bool) -> None:
+        parts = key.split("/")
+        if len(parts) != 5:
+            return
+        mod, zid = parts[3], parts[4]
+        if zid == self.zid:
+            return
+        zs = self.peers.setdefault(mod, set())
+        if alive:
+            if zid not in zs:
+                log.info("peer %s (%s) is up", mod, zid)
+            zs.add(zid)
+            self.peers_seen.add(mod)
+        else:
+            zs.discard(zid)
+            log.info("peer %s (%s) is gone", mod, zid)
+            if not zs:
+                del self.peers[mod]
+                self._synced.discard(mod)
+        self._publish_progress()
+
+    # ----------------------------------------------------------------- outputs
+    def _publish_progress(self, *, final: bool = False) -> None:
+        self._dirty = False
+        self._since_progress = 0
+        pub = self._pubs.get("progress")
+        if pub is None:
+            return
+        pub.put(
+            w.encode(
+                w.Progress(
+                    modality=self.cfg.modality,
+                    zid=self.zid,
+                    samples=self.samples,
+                    seq=self._seq,
+                    t=self.last_t,
+                    lists=self.lists_out,
+                    rejected=sum(self.rejected.values()),
+                    queued=len(self._pending),
+                    peers=sorted(self.peers),
+                    storage=self._pubs["maps"].matching,
+                    final=final,
+                )
+            )
+        )
+
+    def _timers(self) -> None:
+        now = time.monotonic()
+        if self.cfg.clock == "receipt":
+            self._anticipate()
+        if not self._rate or now - self._rate[-1][0] >= self.cfg.heartbeat:
+            self._rate.append((now, self.samples, self.events))
+            self._publish_progress()
+        every = self.cfg.snapshot_every
+        if every is not None:
+            last = self._snap_mono if self._snap_mono is not None else self._start_mono
+            if now - last >= every:
+                self.put_snapshot()
+
+    def snapshot(self) -> w.Snapshot:
+        lrn = self.learner
+        header = w.SnapshotHeader(
+            mesh=self.cfg.mesh,
+            modality=self.cfg.modality,
+            t=self.last_t,
+            created=time.time(),
+            params=lrn.params.model_dump(mode="json"),
+            counts=dict(lrn.stats()),
+            samples=self.samples,
+            labels=dict(self.labels),
+        )
+        return w.Snapshot(header=header, learner=lrn.to_bytes())
+
+    def put_snapshot(self) -> w.Snapshot:
+        snap = self.snapshot()
+        self._pubs["maps"].put(w.encode(snap))
+        self.snapshots += 1
+        self._snap_mono = time.monotonic()
+        log.info("snapshot put to %s (%s)", self._key_maps, snap.header.counts)
+        return snap
+
+    def _final(self) -> None:
+        snap = self.put_snapshot()
+        self._publish_progress(final=True)
+        # make sure a storage has it before the session goes away
+        deadline = time.monotonic() + 3.0
+        while time.monotonic() < deadline:
+            for r in self.tp.get(f"{self._key_maps}?meta=1", timeout=1.0):
+                if not r.ok:
+                    continue
+                try:
+                    meta = msgpack.unpackb(r.payload)
+                except Exception:
+                    continue
+                if isinstance(meta, dict) and meta.get("created") == snap.header.created:
+                    log.info("final snapshot stored (version %s)", meta.get("version"))
+                    return
+            if not self._pubs["maps"].matching:
+                break
+        log.warning("final snapshot of %s not confirmed by a storage", self._key_maps)
+
+    def status(self) -> w.Status:
+        rate_s = rate_e = 0.0
+        if len(self._rate) >= 2:
+            (t0, s0, e0), (t1, s1, e1) = self._rate[0], self._rate[-1]
+            if t1 > t0:
+                rate_s, rate_e = (s1 - s0) / (t1 - t0), (e1 - e0) / (t1 - t0)
+        rejected = dict(self.rejected)
+        if self._dropped:
+            rejected["overload"] = self._dropped
+        return w.Status(
+            mesh=self.cfg.mesh,
+            modality=self.cfg.modality,
+            zid=self.zid,
+            clock=self.cfg.clock,
+            uptime=time.monotonic() - self._start_mono,
+            samples=self.samples,
+            events=self.events,
+            lists_out=self.lists_out,
+            lists_in=self.lists_in,
+            predictions=self.predictions,
+            sample_rate=rate_s,
+            event_rate=rate_e,
+            rejected=rejected,
+            peers={m: sorted(z) for m, z in sorted(self.peers.items())},
+            peers_seen=sorted(self.peers_seen),
+            last_event_t=self.last_event_t,
+            last_sample_t=self.last_t,
+            snapshot_age=None if self._snap_mono is None else time.monotonic() - self._snap_mono,
+            snapshots=self.snapshots,
+            restored=self.restored,
+            queued=len(self._pending),
+            stats=dict(self.learner.stats()),
+        )
+
+    def _answer(self, q: IncomingQuery, fn: Callable[[IncomingQuery], None]) -> None:
+        try:
+            fn(q)
+        except Exception as exc:  # a bad query must not stop the node
+            log.warning("query %s failed: %s", q.key, exc)
+            q.reply_err(str(exc).encode())
+        finally:
+            q.finish()
+
+    def _on_map(self, q: IncomingQuery) -> None:
+        fmt = q.params.get("format", "snapshot")
+        key = keys.map_(self.cfg.mesh, self.cfg.modality)
+        if "snapshot" in q.params and q.params["snapshot"] in ("put", "1", "true", ""):
+            snap = self.put_snapshot()
+            q.reply(key, w.encode(snap))
+            return
+        if fmt == "snapshot":
+            q.reply(key, w.encode(self.snapshot()))
+        elif fmt == "summary":
+            st = dict(self.learner.stats())
+            q.reply(
+                key, w.encode(w.MapSummary(modality=self.cfg.modality, t=self.last_t, stats=st))
+            )
+        elif fmt == "graphml":
+            q.reply(key, self.learner.to_graphml().encode())
+        elif fmt == "json":
+            import json
+
+            q.reply(key, json.dumps(self.learner.to_json()).encode())
+        else:
+            q.reply_err(f"unknown format {fmt!r}: snapshot, summary, graphml, json".encode())

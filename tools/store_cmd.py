@@ -1,0 +1,58 @@
+"""``dtem store``: the embedded Zenoh storage of maps, persisted in SQLite."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import threading
+from typing import Any
+
+__all__ = ["register", "run"]
+
+
+def register(subparsers: Any) -> None:
+    from dtem.mesh.session import add_zenoh_args
+
+    p: argparse.ArgumentParser = subparsers.add_parser(
+        "store",
+        help="keep the mesh's map snapshots (dtem/M/maps/**) in SQLite",
+        description="A Zenoh storage of dtem/M/maps/**: answers gets with the newest "
+        "snapshot of each key (?version=N for an older one, ?versions to list them).",
+    )
+    p.add_argument("--mesh", required=True, help="mesh name")
+    p.add_argument("--db", required=True, metavar="PATH", help="SQLite database file")
+    p.add_argument(
+        "--keep", type=int, default=5, metavar="N", help="versions kept per key (default 5)"
+    )
+    add_zenoh_args(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from dtem.mesh.session import open_session, options_from_args
+    from dtem.mesh.store import MapStore
+    from dtem.mesh.transport import ZenohTransport
+
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    transport = ZenohTransport(open_session(options_from_args(args)))
+    try:
+        store = MapStore(transport, args.db, mesh=args.mesh, keep=args.keep)
+        store.start()
+        stop.wait()
+        store.stop()
+    finally:
+        transport.close()
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m dtem.tools.store_cmd ARGS``: the command without the CLI tree."""
+    from dtem.tools.node_cmd import standalone
+
+    return standalone(register, "store", argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
