@@ -205,10 +205,10 @@ class Clusterer:
     def from_arrays(cls, p: ClusteringParams, dim: int | None, a: dict[str, np.ndarray]) -> Clusterer:
         c = cls(p, dim)
         n = int(a["state"][0])
+        if n == 0:
+            return c
         cap = max(16, 1 << max(n, 1).bit_length())
         c.centres = _grown(np.asarray(a["centres"], dtype=np.float64).reshape(n, -1), cap, 0.0)
-        if dim is not None and n == 0:
-            c.centres = np.zeros((cap, dim), dtype=np.float64)
         c.nbr_id = _grown(np.asarray(a["nbr_id"], dtype=np.int64).reshape(n, -1), cap, -1)
         c.nbr_w = _grown(np.asarray(a["nbr_w"], dtype=np.float64).reshape(n, -1), cap, 0.0)
         c.deg = _grown(np.asarray(a["deg"], dtype=np.int64), cap, 0)

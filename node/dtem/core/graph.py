@@ -293,7 +293,9 @@ def _event(rf, ri, ef, ei, cls_tab, gs, gf, pf, pi, xmax, t, k, s, pose, has_pos
         tau_new = 1.0
         if e_star >= 0 and alpha > a_low:
             dt = rf[RF_T, ei[EI_DST, e_star]] - rf[RF_T, ei[EI_SRC, e_star]]
-            if dt > 0.0:
+            if abs(ef[EF_TAU, e_star] * dt - ef[EF_DELTA, e_star]) >= 3.0 * ef[EF_SIGMA, e_star]:
+                pass  # only an edge hit within 3σ says how fast we go
+            elif dt > 0.0:
                 tau_new = ef[EF_TAU, e_star] + pf[P_CT] * (ef[EF_DELTA, e_star] / dt - ef[EF_TAU, e_star])
             else:
                 tau_new = ef[EF_TAU, e_star]
@@ -385,13 +387,16 @@ def _event(rf, ri, ef, ei, cls_tab, gs, gf, pf, pi, xmax, t, k, s, pose, has_pos
             if o0 >= 0 and rf[RF_ALPHA, o0] >= a_high:
                 _create_edge(rf, ri, ef, ei, gs, pf, o0, c, pf[P_OMEGA0])
             gs[G_L] = c
-    # 6. cross edges from the remembered mirrors (§5)
-    if a0 >= 0:
+    # 6. cross edges from the remembered mirrors (§5) into the receptor that
+    # stands for this event: A0 if recognised, else the new one
+    target = created if created >= 0 else a0
+    if target >= 0:
         nb = pi[PI_B]
         for mod in range(gs[G_NMODS]):
             cnt = gs[pi[PI_OFF_BUNDLE_N] + mod]
             for j in range(cnt):
-                _create_edge(rf, ri, ef, ei, gs, pf, gs[pi[PI_OFF_BUNDLE] + mod * nb + j], a0, pf[P_OMEGA0])
+                mirror = gs[pi[PI_OFF_BUNDLE] + mod * nb + j]
+                _create_edge(rf, ri, ef, ei, gs, pf, mirror, target, pf[P_OMEGA0])
             gs[pi[PI_OFF_BUNDLE_N] + mod] = 0
     # remove decayed edges below omega_min: outputs and cross inputs of class k
     r = cls_tab[0, k] if k < cls_tab.shape[1] else -1

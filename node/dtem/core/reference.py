@@ -211,7 +211,10 @@ class _Graph:
             tau_new = 1.0
             if e_star is not None and alpha > p.alpha_low:
                 dt = e_star.dst.t - e_star.src.t
-                if dt > 0.0:
+                # (reconstructed) only an edge hit within 3σ says how fast we go
+                if abs(e_star.tau * dt - e_star.delta) >= 3.0 * e_star.sigma:
+                    pass
+                elif dt > 0.0:
                     tau_new = e_star.tau + p.c_t * (e_star.delta / dt - e_star.tau)
                 else:
                     tau_new = e_star.tau
@@ -268,11 +271,13 @@ class _Graph:
                 if o0 is not None and o0.alpha >= p.alpha_high:
                     self.create_edge(o0, created)
                 self.L = created
-        # 6. cross edges from the remembered mirrors (§5)
-        if a0 is not None:
+        # 6. cross edges from the remembered mirrors (§5) into the receptor that
+        # stands for this event: A0 if recognised, else the new one (reconstructed)
+        target = created if created is not None else a0
+        if target is not None:
             for remembered in self.bundle:
                 for mirror in remembered:
-                    self.create_edge(mirror, a0)
+                    self.create_edge(mirror, target)
                 remembered.clear()
         # ω < ω_min: removal at the end of the event (reconstructed)
         seen: set[int] = set()
@@ -448,6 +453,35 @@ class ReferenceLearner:
             "clusters": len(self._clusterer.centres),
             "events": g.n,
             "samples": self.samples,
+        }
+
+    def to_json(self) -> dict[str, object]:
+        """The map in the format of :func:`dtem.core.export.map_json`."""
+        g = self._graph
+        mods = sorted(self._remote_index, key=self._remote_index.__getitem__)
+
+        def key(r: _Receptor) -> str:
+            return f"r{r.id}" if r.mod < 0 else f"m:{mods[r.mod]}:{r.id}"
+
+        def edge(e: _Edge) -> dict[str, object]:
+            return {"src": key(e.src), "dst": key(e.dst), "delta": e.delta, "sigma": e.sigma,
+                    "omega": e.omega, "lambda": e.lam, "tau": e.tau}  # fmt: skip
+
+        local = [r for r in g.receptors if r.mod < 0]
+        return {
+            "modality": self.modality,
+            "stats": self.stats(),
+            "receptors": [
+                {"id": r.id, "cls": r.cls, "seq_id": r.seq_id, "activity": r.alpha, "t": r.t,
+                 "pose": None if r.pose is None else list(r.pose)}
+                for r in local
+            ],  # fmt: skip
+            "mirrors": [
+                {"modality": mods[r.mod], "id": r.id, "activity": r.alpha, "t": r.t}
+                for r in g.receptors if r.mod >= 0
+            ],  # fmt: skip
+            "edges": [edge(e) for r in local for e in r.outs],
+            "cross_edges": [edge(e) for r in g.receptors if r.mod >= 0 for e in r.outs],
         }
 
     def to_bytes(self) -> bytes:

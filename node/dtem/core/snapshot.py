@@ -1,0 +1,177 @@
+"""Snapshot codec: a learner as one msgpack document, restored bit for bit.
+
+Layout (msgpack map)::
+
+    {"format": "dtem.map", "version": 1,
+     "header": {"modality", "time", "params", "counts", "remote_modalities"},
+     "body": <bin: msgpack map of named arrays and scalars>,
+     "crc32": <crc32 of body>}
+
+Arrays in the body are ``{"dtype": str, "shape": [..], "data": <bin>}``
+(little-endian). The header can be read without the body
+(:func:`read_header`), e.g. to list maps. Only the live part of each array
+is stored; capacities are not part of the state.
+
+Errors: :class:`~.errors.SnapshotVersionError` for another format or
+version, :class:`~.errors.CorruptSnapshotError` for truncated or damaged bytes.
+"""
+
+from __future__ import annotations
+
+import zlib
+from typing import TYPE_CHECKING, Any
+
+import msgpack
+import numpy as np
+
+from . import graph as g
+from .clustering import Clusterer
+from .errors import CorruptSnapshotError, SnapshotVersionError
+from .params import Params
+
+if TYPE_CHECKING:
+    from .learner import Learner
+
+__all__ = ["FORMAT", "VERSION", "decode", "encode", "read_header"]
+
+FORMAT = "dtem.map"
+VERSION = 1
+
+
+def _arr(a: np.ndarray) -> dict[str, Any]:
+    a = np.ascontiguousarray(a)
+    return {"dtype": a.dtype.newbyteorder("<").str, "shape": list(a.shape),
+            "data": a.astype(a.dtype.newbyteorder("<"), copy=False).tobytes()}  # fmt: skip
+
+
+def _unarr(d: Any, name: str) -> np.ndarray:
+    try:
+        dtype = np.dtype(d["dtype"])
+        shape = tuple(int(s) for s in d["shape"])
+        a = np.frombuffer(d["data"], dtype=dtype)
+        return a.reshape(shape).astype(dtype.newbyteorder("="))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise CorruptSnapshotError(f"snapshot array {name!r} is damaged: {exc}") from exc
+
+
+def encode(lrn: Learner) -> bytes:
+    st = lrn._g
+    nrec, hwm = st.n_receptors, int(st.gs[g.G_HWM])
+    live = np.nonzero(st.cls_tab[0] >= 0)[0]
+    used_cls = int(live[-1]) + 1 if live.size else 0
+    arrays = {
+        "rf": st.rf[:, :nrec], "ri": st.ri[:, :nrec], "ef": st.ef[:, :hwm], "ei": st.ei[:, :hwm],
+        "cls_tab": st.cls_tab[:, :used_cls], "gs": st.gs, "gf": st.gf,
+    }  # fmt: skip
+    for name, a in lrn._clusterer.arrays().items():
+        arrays["clu_" + name] = a
+    window = lrn._pre.state()
+    arrays["pre_window"] = np.array(window) if window else np.zeros((0, 0))
+    body = msgpack.packb(
+        {
+            "arrays": {k: _arr(v) for k, v in arrays.items()},
+            "remote_index": lrn._remote_index,
+            "sample_dim": lrn.sample_dim,
+            "clusterer_dim": lrn._clusterer.dim,
+            "last_time": lrn.last_time,
+            "samples": lrn.samples,
+        },
+        use_bin_type=True,
+    )
+    header = {
+        "modality": lrn.modality,
+        "time": lrn.last_time,
+        "params": lrn.params.model_dump(mode="json"),
+        "counts": lrn.stats(),
+        "remote_modalities": lrn.remote_modalities,
+    }
+    doc = {"format": FORMAT, "version": VERSION, "header": header, "body": body,
+           "crc32": zlib.crc32(body)}  # fmt: skip
+    return msgpack.packb(doc, use_bin_type=True)  # type: ignore[no-any-return]
+
+
+def _outer(data: bytes) -> dict[str, Any]:
+    if not isinstance(data, bytes | bytearray | memoryview):
+        raise CorruptSnapshotError(f"snapshot must be bytes, got {type(data).__name__}")
+    try:
+        doc = msgpack.unpackb(data, raw=False, strict_map_key=False)
+    except Exception as exc:  # msgpack raises several unrelated types
+        raise CorruptSnapshotError(f"snapshot is truncated or not msgpack: {exc}") from exc
+    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
+        got = doc.get("format") if isinstance(doc, dict) else type(doc).__name__
+        raise SnapshotVersionError(f"not a dtem map snapshot (format {got!r})")
+    if doc.get("version") != VERSION:
+        raise SnapshotVersionError(
+            f"snapshot version {doc.get('version')!r} is not readable by this build "
+            f"(reads version {VERSION})"
+        )
+    if not isinstance(doc.get("header"), dict) or not isinstance(doc.get("body"), bytes):
+        raise CorruptSnapshotError("snapshot lacks its header or body")
+    return doc
+
+
+def read_header(data: bytes) -> dict[str, Any]:
+    """The snapshot's header (modality, time, params, counts) without its arrays."""
+    return dict(_outer(data)["header"])
+
+
+def decode(data: bytes) -> Learner:
+    from .learner import Learner
+
+    doc = _outer(data)
+    body = doc["body"]
+    if zlib.crc32(body) != doc.get("crc32"):
+        raise CorruptSnapshotError("snapshot checksum mismatch: the map is damaged")
+    header = doc["header"]
+    try:
+        params = Params.model_validate(header["params"])
+        state = msgpack.unpackb(body, raw=False, strict_map_key=False)
+        arrays = {k: _unarr(v, k) for k, v in state["arrays"].items()}
+        lrn = Learner(params, modality=str(header["modality"]))
+        st = lrn._g
+        nrec = arrays["rf"].shape[1]
+        hwm = arrays["ef"].shape[1]
+        st.gs = arrays["gs"].astype(np.int64)
+        st.gf = arrays["gf"].astype(np.float64)
+        st.rf = g._widen(arrays["rf"], g._doubled(64, max(nrec, 1)), 0.0)
+        st.ri = g._widen(arrays["ri"], g._doubled(64, max(nrec, 1)), -1)
+        st.ef = g._widen(arrays["ef"], g._doubled(128, max(hwm, 1)), 0.0)
+        st.ei = g._widen(arrays["ei"].astype(np.int32), g._doubled(128, max(hwm, 1)), -1)
+        st.cls_tab = g._widen(arrays["cls_tab"], g._doubled(64, max(arrays["cls_tab"].shape[1], 1)), -1)
+        if st.gs.size != int(st.pi[g.PI_OFF_BUNDLE_N]) + params.max_modalities or st.gf.size != g.NGF:
+            raise CorruptSnapshotError("snapshot state does not match its parameters")
+        if int(st.gs[g.G_NREC]) != nrec or int(st.gs[g.G_HWM]) != hwm:
+            raise CorruptSnapshotError("snapshot counts do not match its arrays")
+        clu = {k[4:]: v for k, v in arrays.items() if k.startswith("clu_")}
+        lrn._clusterer = Clusterer.from_arrays(
+            params.modality(lrn.modality).clustering, state["clusterer_dim"], clu
+        )
+        window = arrays["pre_window"]
+        lrn._pre.restore(list(window) if window.size else [])
+        lrn._remote_index = {str(k): int(v) for k, v in state["remote_index"].items()}
+        lrn.sample_dim = state["sample_dim"]
+        lrn.last_time = state["last_time"]
+        lrn.samples = int(state["samples"])
+    except (KeyError, TypeError, ValueError, IndexError) as exc:
+        if isinstance(exc, CorruptSnapshotError | SnapshotVersionError):
+            raise
+        raise CorruptSnapshotError(f"snapshot content is damaged: {exc}") from exc
+    _index(lrn)
+    return lrn
+
+
+def _index(lrn: Learner) -> None:
+    """Rebuild the Python-side indexes (mirrors, hypothesis fields) from the arrays."""
+    st = lrn._g
+    n = st.n_receptors
+    ri, rf = st.ri[:, :n], st.rf[:, :n]
+    lrn._mirror_of = {
+        (int(ri[g.RI_MOD, i]), int(ri[g.RI_ID, i])): i for i in range(n) if ri[g.RI_MOD, i] >= 0
+    }
+    lrn._rec_id = ri[g.RI_ID].tolist()
+    lrn._rec_seq = ri[g.RI_SEQ].tolist()
+    lrn._rec_pose = [
+        (float(rf[g.RF_PX, i]), float(rf[g.RF_PY, i]), float(rf[g.RF_PTH, i]))
+        if ri[g.RI_HASPOSE, i] == 1 and ri[g.RI_MOD, i] < 0 else None
+        for i in range(n)
+    ]  # fmt: skip
