@@ -28,7 +28,7 @@ GROW_LINKS = -2
 
 
 @kernel
-def _set_link(nbr_id, nbr_w, deg, a, b, w):  # type: ignore[no-untyped-def]
+def _set_link(nbr_id, nbr_w, deg, a, b, w):
     for j in range(deg[a]):
         if nbr_id[a, j] == b:
             nbr_w[a, j] = w
@@ -40,7 +40,7 @@ def _set_link(nbr_id, nbr_w, deg, a, b, w):  # type: ignore[no-untyped-def]
 
 
 @kernel
-def _drop_link(nbr_id, nbr_w, deg, a, b):  # type: ignore[no-untyped-def]
+def _drop_link(nbr_id, nbr_w, deg, a, b):
     for j in range(deg[a]):
         if nbr_id[a, j] == b:
             last = deg[a] - 1
@@ -51,7 +51,7 @@ def _drop_link(nbr_id, nbr_w, deg, a, b):  # type: ignore[no-untyped-def]
 
 
 @kernel
-def _cluster_step(  # type: ignore[no-untyped-def]
+def _cluster_step(
     centres, nbr_id, nbr_w, deg, state, y, radius, eta_w, eta_n, link_decay, link_min, hyst
 ):
     """One sample. ``state = [n_centres, prev_winner]``.
@@ -163,9 +163,19 @@ class Clusterer:
         p = self.p
         while True:
             code, cls, sim = _cluster_step(
-                self.centres, self.nbr_id, self.nbr_w, self.deg, self.state, y,
-                p.radius, p.eta_w, p.eta_n, p.link_decay, p.link_min, p.hysteresis,
-            )  # fmt: skip
+                self.centres,
+                self.nbr_id,
+                self.nbr_w,
+                self.deg,
+                self.state,
+                y,
+                p.radius,
+                p.eta_w,
+                p.eta_n,
+                p.link_decay,
+                p.link_min,
+                p.hysteresis,
+            )
             if code == EVENT:
                 return int(cls), float(sim)
             if code == NO_EVENT:
@@ -202,7 +212,9 @@ class Clusterer:
         }
 
     @classmethod
-    def from_arrays(cls, p: ClusteringParams, dim: int | None, a: dict[str, np.ndarray]) -> Clusterer:
+    def from_arrays(
+        cls, p: ClusteringParams, dim: int | None, a: dict[str, np.ndarray]
+    ) -> Clusterer:
         c = cls(p, dim)
         n = int(a["state"][0])
         if n == 0:

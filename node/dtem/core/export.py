@@ -31,45 +31,84 @@ def map_json(lrn: Learner) -> dict[str, Any]:
     n = st.n_receptors
     ri, rf, ei, ef = st.ri, st.rf, st.ei, st.ef
     mods = lrn.remote_modalities
-    receptors, mirrors, edges, cross = [], [], [], []
+    receptors: list[dict[str, Any]] = []
+    mirrors: list[dict[str, Any]] = []
+    edges: list[dict[str, Any]] = []
+    cross: list[dict[str, Any]] = []
     for i in range(n):
         mod = int(ri[g.RI_MOD, i])
         if mod < 0:
             pose = lrn._rec_pose[i] if i < len(lrn._rec_pose) else None
-            receptors.append({
-                "id": int(ri[g.RI_ID, i]), "cls": int(ri[g.RI_CLS, i]),
-                "seq_id": int(ri[g.RI_SEQ, i]), "activity": float(rf[g.RF_ALPHA, i]),
-                "t": float(rf[g.RF_T, i]), "pose": None if pose is None else list(pose),
-            })  # fmt: skip
+            receptors.append(
+                {
+                    "id": int(ri[g.RI_ID, i]),
+                    "cls": int(ri[g.RI_CLS, i]),
+                    "seq_id": int(ri[g.RI_SEQ, i]),
+                    "activity": float(rf[g.RF_ALPHA, i]),
+                    "t": float(rf[g.RF_T, i]),
+                    "pose": None if pose is None else list(pose),
+                }
+            )
         else:
-            mirrors.append({"modality": mods[mod], "id": int(ri[g.RI_ID, i]),
-                            "activity": float(rf[g.RF_ALPHA, i]), "t": float(rf[g.RF_T, i])})  # fmt: skip
+            mirrors.append(
+                {
+                    "modality": mods[mod],
+                    "id": int(ri[g.RI_ID, i]),
+                    "activity": float(rf[g.RF_ALPHA, i]),
+                    "t": float(rf[g.RF_T, i]),
+                }
+            )
     for e in range(int(st.gs[g.G_HWM])):
         src, dst = int(ei[g.EI_SRC, e]), int(ei[g.EI_DST, e])
         if src < 0:
             continue  # a freed slot
         item = {
-            "src": _node_key(lrn, src, mods), "dst": _node_key(lrn, dst, mods),
-            "delta": float(ef[g.EF_DELTA, e]), "sigma": float(ef[g.EF_SIGMA, e]),
-            "omega": float(ef[g.EF_OMEGA, e]), "lambda": float(ef[g.EF_LAM, e]),
+            "src": _node_key(lrn, src, mods),
+            "dst": _node_key(lrn, dst, mods),
+            "delta": float(ef[g.EF_DELTA, e]),
+            "sigma": float(ef[g.EF_SIGMA, e]),
+            "omega": float(ef[g.EF_OMEGA, e]),
+            "lambda": float(ef[g.EF_LAM, e]),
             "tau": float(ef[g.EF_TAU, e]),
-        }  # fmt: skip
+        }
         (cross if ri[g.RI_MOD, src] >= 0 else edges).append(item)
-    return {"modality": lrn.modality, "stats": lrn.stats(), "receptors": receptors,
-            "mirrors": mirrors, "edges": edges, "cross_edges": cross}  # fmt: skip
+    return {
+        "modality": lrn.modality,
+        "stats": lrn.stats(),
+        "receptors": receptors,
+        "mirrors": mirrors,
+        "edges": edges,
+        "cross_edges": cross,
+    }
 
 
-_NODE_KEYS = (("kind", "string"), ("cls", "long"), ("seq_id", "long"), ("activity", "double"),
-              ("x", "double"), ("y", "double"), ("theta", "double"), ("modality", "string"))  # fmt: skip
-_EDGE_KEYS = (("delta", "double"), ("sigma", "double"), ("omega", "double"),
-              ("lambda", "double"), ("tau", "double"), ("cross", "boolean"))  # fmt: skip
+_NODE_KEYS = (
+    ("kind", "string"),
+    ("cls", "long"),
+    ("seq_id", "long"),
+    ("activity", "double"),
+    ("x", "double"),
+    ("y", "double"),
+    ("theta", "double"),
+    ("modality", "string"),
+)
+_EDGE_KEYS = (
+    ("delta", "double"),
+    ("sigma", "double"),
+    ("omega", "double"),
+    ("lambda", "double"),
+    ("tau", "double"),
+    ("cross", "boolean"),
+)
 
 
 def map_graphml(lrn: Learner) -> str:
     """The map as a GraphML document (directed multigraph)."""
     m = map_json(lrn)
-    out = ['<?xml version="1.0" encoding="UTF-8"?>',
-           '<graphml xmlns="http://graphml.graphdrawing.org/xmlns">']  # fmt: skip
+    out = [
+        '<?xml version="1.0" encoding="UTF-8"?>',
+        '<graphml xmlns="http://graphml.graphdrawing.org/xmlns">',
+    ]
     for name, typ in _NODE_KEYS:
         out.append(f'<key id="{name}" for="node" attr.name="{name}" attr.type="{typ}"/>')
     for name, typ in _EDGE_KEYS:
@@ -82,21 +121,30 @@ def map_graphml(lrn: Learner) -> str:
         return f'<data key="{key}">{escape(str(value))}</data>'
 
     for r in m["receptors"]:
-        d = [data("kind", "receptor"), data("cls", r["cls"]), data("seq_id", r["seq_id"]),
-             data("activity", r["activity"])]  # fmt: skip
+        d = [
+            data("kind", "receptor"),
+            data("cls", r["cls"]),
+            data("seq_id", r["seq_id"]),
+            data("activity", r["activity"]),
+        ]
         if r["pose"] is not None:
             d += [data("x", r["pose"][0]), data("y", r["pose"][1]), data("theta", r["pose"][2])]
-        out.append(f'<node id={quoteattr("r" + str(r["id"]))}>{"".join(d)}</node>')
+        out.append(f"<node id={quoteattr('r' + str(r['id']))}>{''.join(d)}</node>")
     for mi in m["mirrors"]:
         key = f"m:{mi['modality']}:{mi['id']}"
-        d = [data("kind", "mirror"), data("modality", mi["modality"]),
-             data("activity", mi["activity"])]  # fmt: skip
+        d = [
+            data("kind", "mirror"),
+            data("modality", mi["modality"]),
+            data("activity", mi["activity"]),
+        ]
         out.append(f"<node id={quoteattr(key)}>{''.join(d)}</node>")
     for cross, items in ((False, m["edges"]), (True, m["cross_edges"])):
         for e in items:
             d = [data(k, e[k]) for k in ("delta", "sigma", "omega", "lambda", "tau")]
             d.append(data("cross", cross))
-            out.append(f"<edge source={quoteattr(e['src'])} target={quoteattr(e['dst'])}>"
-                       f"{''.join(d)}</edge>")  # fmt: skip
+            out.append(
+                f"<edge source={quoteattr(e['src'])} target={quoteattr(e['dst'])}>"
+                f"{''.join(d)}</edge>"
+            )
     out += ["</graph>", "</graphml>"]
     return "\n".join(out) + "\n"

@@ -31,8 +31,20 @@ from .params import Params
 # receptor fields
 RF_ALPHA, RF_S, RF_T, RF_PX, RF_PY, RF_PTH = range(6)
 NRF = 6
-(RI_CLS, RI_N, RI_ID, RI_SEQ, RI_MOD, RI_FIRST_IN, RI_LAST_IN, RI_FIRST_OUT, RI_LAST_OUT,
- RI_NEXT_CLS, RI_SENSORS, RI_HASPOSE) = range(12)  # fmt: skip
+(
+    RI_CLS,
+    RI_N,
+    RI_ID,
+    RI_SEQ,
+    RI_MOD,
+    RI_FIRST_IN,
+    RI_LAST_IN,
+    RI_FIRST_OUT,
+    RI_LAST_OUT,
+    RI_NEXT_CLS,
+    RI_SENSORS,
+    RI_HASPOSE,
+) = range(12)
 NRI = 12
 # edge fields
 EF_DELTA, EF_SIGMA, EF_OMEGA, EF_LAM, EF_TAU = range(5)
@@ -40,18 +52,60 @@ NEF = 5
 EI_SRC, EI_DST, EI_NEXT_IN, EI_PREV_IN, EI_NEXT_OUT, EI_PREV_OUT = range(6)
 NEI = 6
 # global int state
-(G_NREC, G_NLOCAL, G_NEDGES, G_NCROSS, G_N, G_L, G_SEQ, G_ACT_N, G_DREAM_N, G_IMAG_ROW,
- G_NEXT_DST, G_FREE, G_HWM, G_NFREE, G_NMODS) = range(15)  # fmt: skip
+(
+    G_NREC,
+    G_NLOCAL,
+    G_NEDGES,
+    G_NCROSS,
+    G_N,
+    G_L,
+    G_SEQ,
+    G_ACT_N,
+    G_DREAM_N,
+    G_IMAG_ROW,
+    G_NEXT_DST,
+    G_FREE,
+    G_HWM,
+    G_NFREE,
+    G_NMODS,
+) = range(15)
 G_FIXED = 16
 # global float state
 GF_H, GF_LAST_T, GF_NEXT_T = range(3)
 NGF = 3
 # float params
-(P_CA, P_EPS, P_CR, P_AHIGH, P_ALOW, P_OMEGA0, P_LAMBDA0, P_SIGMA0, P_SIGMAMIN, P_PMAX, P_CD,
- P_CLAMBDA, P_CT, P_OMEGAMIN, P_KAPPA, P_CXD, P_DIM) = range(17)  # fmt: skip
+(
+    P_CA,
+    P_EPS,
+    P_CR,
+    P_AHIGH,
+    P_ALOW,
+    P_OMEGA0,
+    P_LAMBDA0,
+    P_SIGMA0,
+    P_SIGMAMIN,
+    P_PMAX,
+    P_CD,
+    P_CLAMBDA,
+    P_CT,
+    P_OMEGAMIN,
+    P_KAPPA,
+    P_CXD,
+    P_DIM,
+) = range(17)
 # int params
-(PI_M, PI_MPUB, PI_MAXIMAG, PI_B, PI_MAXMODS, PI_ANTIC, PI_OFF_ACT, PI_OFF_DREAM, PI_OFF_BUNDLE,
- PI_OFF_BUNDLE_N) = range(10)  # fmt: skip
+(
+    PI_M,
+    PI_MPUB,
+    PI_MAXIMAG,
+    PI_B,
+    PI_MAXMODS,
+    PI_ANTIC,
+    PI_OFF_ACT,
+    PI_OFF_DREAM,
+    PI_OFF_BUNDLE,
+    PI_OFF_BUNDLE_N,
+) = range(10)
 
 # per-event output layout (see GraphStore.out_layout)
 OI_NHYP, OI_CREATED, OI_RECEPTORS, OI_EDGES, OI_NPRED = range(5)
@@ -62,7 +116,7 @@ OF_FIXED = 1
 
 # ------------------------------------------------------------------ edges
 @kernel
-def _edge_activity(rf, ef, ei, e):  # type: ignore[no-untyped-def]
+def _edge_activity(rf, ef, ei, e):
     src = ei[EI_SRC, e]
     dst = ei[EI_DST, e]
     dt = rf[RF_T, dst] - rf[RF_T, src]
@@ -72,7 +126,7 @@ def _edge_activity(rf, ef, ei, e):  # type: ignore[no-untyped-def]
 
 
 @kernel
-def _create_edge(rf, ri, ef, ei, gs, pf, a, b, omega):  # type: ignore[no-untyped-def]
+def _create_edge(rf, ri, ef, ei, gs, pf, a, b, omega):
     """``create_edge(a, b)`` of §3.1; returns the edge or -1."""
     if a == b or ri[RI_MOD, b] >= 0:
         return -1
@@ -121,7 +175,7 @@ def _create_edge(rf, ri, ef, ei, gs, pf, a, b, omega):  # type: ignore[no-untype
 
 
 @kernel
-def _remove_edge(ri, ei, gs, e):  # type: ignore[no-untyped-def]
+def _remove_edge(ri, ei, gs, e):
     a = ei[EI_SRC, e]
     b = ei[EI_DST, e]
     nxt, prv = ei[EI_NEXT_OUT, e], ei[EI_PREV_OUT, e]
@@ -155,7 +209,7 @@ def _remove_edge(ri, ei, gs, e):  # type: ignore[no-untyped-def]
 
 # --------------------------------------------------------------- activity
 @kernel
-def _stimulate(rf, ri, ef, ei, gs, pf, r, s, xmax):  # type: ignore[no-untyped-def]
+def _stimulate(rf, ri, ef, ei, gs, pf, r, s, xmax):
     """Activity of receptor ``r`` under stimulation ``s`` (§3.1 step 2).
 
     Returns ``(alpha, e_star, sensors)``; ``e_star`` is -1 when no internal
@@ -190,7 +244,7 @@ def _stimulate(rf, ri, ef, ei, gs, pf, r, s, xmax):  # type: ignore[no-untyped-d
 
 
 @kernel
-def _insert_act(rf, gs, pi, r):  # type: ignore[no-untyped-def]
+def _insert_act(rf, gs, pi, r):
     off = pi[PI_OFF_ACT]
     n = gs[G_ACT_N]
     alpha = rf[RF_ALPHA, r]
@@ -209,7 +263,7 @@ def _insert_act(rf, gs, pi, r):  # type: ignore[no-untyped-def]
 
 
 @kernel
-def _in_act(gs, pi, r):  # type: ignore[no-untyped-def]
+def _in_act(gs, pi, r):
     off = pi[PI_OFF_ACT]
     for i in range(gs[G_ACT_N]):
         if gs[off + i] == r:
@@ -218,7 +272,7 @@ def _in_act(gs, pi, r):  # type: ignore[no-untyped-def]
 
 
 @kernel
-def _schedule(rf, ri, ef, ei, gs, gf, pi):  # type: ignore[no-untyped-def]
+def _schedule(rf, ri, ef, ei, gs, gf, pi):
     """Earliest anticipated event after the last one (§4)."""
     gs[G_NEXT_DST] = -1
     gf[GF_NEXT_T] = math.nan
@@ -245,7 +299,7 @@ def _schedule(rf, ri, ef, ei, gs, gf, pi):  # type: ignore[no-untyped-def]
 
 
 @kernel
-def _imagine(rf, ri, ef, ei, gs, gf, pf, pi, xmax):  # type: ignore[no-untyped-def]
+def _imagine(rf, ri, ef, ei, gs, gf, pf, pi, xmax):
     """Imagine the scheduled event; returns ``(t, receptor, activity, kept)``."""
     ta = gf[GF_NEXT_T]
     r = gs[G_NEXT_DST]
@@ -270,7 +324,7 @@ def _imagine(rf, ri, ef, ei, gs, gf, pf, pi, xmax):  # type: ignore[no-untyped-d
 
 # ------------------------------------------------------------------ §3.1
 @kernel
-def _event(rf, ri, ef, ei, cls_tab, gs, gf, pf, pi, xmax, t, k, s, pose, has_pose, out_i, out_f):  # type: ignore[no-untyped-def]
+def _event(rf, ri, ef, ei, cls_tab, gs, gf, pf, pi, xmax, t, k, s, pose, has_pose, out_i, out_f):
     gs[G_N] += 1
     n_ev = gs[G_N]
     off_act = pi[PI_OFF_ACT]
@@ -296,7 +350,9 @@ def _event(rf, ri, ef, ei, cls_tab, gs, gf, pf, pi, xmax, t, k, s, pose, has_pos
             if abs(ef[EF_TAU, e_star] * dt - ef[EF_DELTA, e_star]) >= 3.0 * ef[EF_SIGMA, e_star]:
                 pass  # only an edge hit within 3σ says how fast we go
             elif dt > 0.0:
-                tau_new = ef[EF_TAU, e_star] + pf[P_CT] * (ef[EF_DELTA, e_star] / dt - ef[EF_TAU, e_star])
+                tau_new = ef[EF_TAU, e_star] + pf[P_CT] * (
+                    ef[EF_DELTA, e_star] / dt - ef[EF_TAU, e_star]
+                )
             else:
                 tau_new = ef[EF_TAU, e_star]
         e = ri[RI_FIRST_OUT, r]
@@ -432,7 +488,9 @@ def _event(rf, ri, ef, ei, cls_tab, gs, gf, pf, pi, xmax, t, k, s, pose, has_pos
 
 
 @kernel
-def feed_events_kernel(rf, ri, ef, ei, cls_tab, gs, gf, pf, pi, ts, ks, ss, poses, has_pose, out_i, out_f):  # type: ignore[no-untyped-def]
+def feed_events_kernel(
+    rf, ri, ef, ei, cls_tab, gs, gf, pf, pi, ts, ks, ss, poses, has_pose, out_i, out_f
+):
     """Process events in order until done or out of room; returns how many.
 
     Before each event, anticipated events due strictly before its time are
@@ -457,12 +515,30 @@ def feed_events_kernel(rf, ri, ef, ei, cls_tab, gs, gf, pf, pi, ts, ks, ss, pose
             out_i[i, pred_i + 2 * npred + 1] = 1 if kept else 0
             npred += 1
         out_i[i, OI_NPRED] = npred
-        _event(rf, ri, ef, ei, cls_tab, gs, gf, pf, pi, xmax, ts[i], ks[i], ss[i], poses[i], has_pose[i], out_i[i], out_f[i])
+        _event(
+            rf,
+            ri,
+            ef,
+            ei,
+            cls_tab,
+            gs,
+            gf,
+            pf,
+            pi,
+            xmax,
+            ts[i],
+            ks[i],
+            ss[i],
+            poses[i],
+            has_pose[i],
+            out_i[i],
+            out_f[i],
+        )
     return ts.shape[0]
 
 
 @kernel
-def anticipate_kernel(rf, ri, ef, ei, gs, gf, pf, pi, now):  # type: ignore[no-untyped-def]
+def anticipate_kernel(rf, ri, ef, ei, gs, gf, pf, pi, now):
     """Imagine the scheduled event if it is due before ``now``."""
     xmax = np.zeros(max(pi[PI_MAXMODS], 1), dtype=np.float64)
     if gs[G_NEXT_DST] < 0 or not gf[GF_NEXT_T] < now:
@@ -478,20 +554,46 @@ class GraphStore:
     def __init__(self, p: Params, rec_cap: int = 64, edge_cap: int = 128) -> None:
         self.p = p
         self.pf = np.array(
-            [p.c_a, p.eps, p.c_r, p.alpha_high, p.alpha_low, p.omega_0, p.lambda_0, p.sigma_0,
-             p.sigma_min, p.p_max, p.c_d, p.c_lambda, p.c_t, p.omega_min, p.kappa_x, p.c_xd,
-             p.d_im],
+            [
+                p.c_a,
+                p.eps,
+                p.c_r,
+                p.alpha_high,
+                p.alpha_low,
+                p.omega_0,
+                p.lambda_0,
+                p.sigma_0,
+                p.sigma_min,
+                p.p_max,
+                p.c_d,
+                p.c_lambda,
+                p.c_t,
+                p.omega_min,
+                p.kappa_x,
+                p.c_xd,
+                p.d_im,
+            ],
             dtype=np.float64,
-        )  # fmt: skip
+        )
         off_act = G_FIXED
         off_dream = off_act + p.m_keep
         off_bundle = off_dream + p.max_imagined + 1
         off_bundle_n = off_bundle + p.max_modalities * p.bundle
         self.pi = np.array(
-            [p.m_keep, p.m_pub, p.max_imagined, p.bundle, p.max_modalities, int(p.anticipation),
-             off_act, off_dream, off_bundle, off_bundle_n],
+            [
+                p.m_keep,
+                p.m_pub,
+                p.max_imagined,
+                p.bundle,
+                p.max_modalities,
+                int(p.anticipation),
+                off_act,
+                off_dream,
+                off_bundle,
+                off_bundle_n,
+            ],
             dtype=np.int64,
-        )  # fmt: skip
+        )
         self.gs = np.zeros(off_bundle_n + p.max_modalities, dtype=np.int64)
         self.gs[[G_L, G_NEXT_DST, G_FREE]] = -1
         self.gf = np.zeros(NGF, dtype=np.float64)

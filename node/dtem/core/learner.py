@@ -80,8 +80,9 @@ class Learner:
         ev = self._clusterer.step(self._pre.push(v))
         if ev is None:
             return None
-        return self._run(np.array([tf]), np.array([ev[0]], dtype=np.int64),
-                         np.array([ev[1]]), [pose])[0]  # fmt: skip
+        return self._run(
+            np.array([tf]), np.array([ev[0]], dtype=np.int64), np.array([ev[1]]), [pose]
+        )[0]
 
     def feed_event(self, t: float, cls: int, similarity: float, pose: Pose | None = None) -> Update:
         """Feed one pre-computed event (a cluster transition)."""
@@ -104,7 +105,9 @@ class Learner:
         except (TypeError, ValueError) as exc:
             raise InvalidSampleError(f"events are not numeric: {exc}") from exc
         if ks.size != n or ss.size != n:
-            raise InvalidSampleError(f"t, cls, similarity differ in length: {n}, {ks.size}, {ss.size}")
+            raise InvalidSampleError(
+                f"t, cls, similarity differ in length: {n}, {ks.size}, {ss.size}"
+            )
         if n == 0:
             return []
         if not np.all(np.isfinite(ts)):
@@ -129,8 +132,9 @@ class Learner:
         self.last_time = float(ts[-1])
         return self._run(ts, ks, ss, poses)
 
-    def _run(self, ts: np.ndarray, ks: np.ndarray, ss: np.ndarray,
-             poses: list[Pose | None]) -> list[Update]:  # fmt: skip
+    def _run(
+        self, ts: np.ndarray, ks: np.ndarray, ss: np.ndarray, poses: list[Pose | None]
+    ) -> list[Update]:
         st = self._g
         n = ts.size
         pa = np.zeros((n, 3), dtype=np.float64)
@@ -145,18 +149,40 @@ class Learner:
         done = 0
         while done < n:
             # room for a doubling's worth of events, at least one
-            st.ensure(receptors=min(n - done, max(1, st.n_receptors)),
-                      edges=st.edges_per_event() * min(n - done, max(1, st.n_receptors)))  # fmt: skip
+            st.ensure(
+                receptors=min(n - done, max(1, st.n_receptors)),
+                edges=st.edges_per_event() * min(n - done, max(1, st.n_receptors)),
+            )
             k = g.feed_events_kernel(
-                st.rf, st.ri, st.ef, st.ei, st.cls_tab, st.gs, st.gf, st.pf, st.pi,
-                ts[done:], ks[done:], ss[done:], pa[done:], has[done:],
-                out_i[done:], out_f[done:],
-            )  # fmt: skip
+                st.rf,
+                st.ri,
+                st.ef,
+                st.ei,
+                st.cls_tab,
+                st.gs,
+                st.gf,
+                st.pf,
+                st.pi,
+                ts[done:],
+                ks[done:],
+                ss[done:],
+                pa[done:],
+                has[done:],
+                out_i[done:],
+                out_f[done:],
+            )
             done += int(k)
         return self._updates(ts, ks, ss, poses, out_i, out_f)
 
-    def _updates(self, ts: np.ndarray, ks: np.ndarray, ss: np.ndarray, poses: list[Pose | None],
-                 out_i: np.ndarray, out_f: np.ndarray) -> list[Update]:  # fmt: skip
+    def _updates(
+        self,
+        ts: np.ndarray,
+        ks: np.ndarray,
+        ss: np.ndarray,
+        poses: list[Pose | None],
+        out_i: np.ndarray,
+        out_f: np.ndarray,
+    ) -> list[Update]:
         mp = self.params.m_pub
         oi = out_i.tolist()
         of = out_f.tolist()
@@ -176,15 +202,28 @@ class Learner:
             imagined: tuple[Prediction, ...] = ()
             if row[g.OI_NPRED]:
                 imagined = tuple(
-                    self._prediction(frow[pf_ + 2 * q], row[pi_ + 2 * q], frow[pf_ + 2 * q + 1],
-                                     bool(row[pi_ + 2 * q + 1]))  # fmt: skip
+                    self._prediction(
+                        frow[pf_ + 2 * q],
+                        row[pi_ + 2 * q],
+                        frow[pf_ + 2 * q + 1],
+                        bool(row[pi_ + 2 * q + 1]),
+                    )
                     for q in range(row[g.OI_NPRED])
                 )
-            updates.append(Update(
-                tl[i], kl[i], sl[i], poses[i], hyps, frow[g.OF_H],
-                None if created < 0 else rid[created],
-                row[g.OI_RECEPTORS], row[g.OI_EDGES], imagined,
-            ))  # fmt: skip
+            updates.append(
+                Update(
+                    tl[i],
+                    kl[i],
+                    sl[i],
+                    poses[i],
+                    hyps,
+                    frow[g.OF_H],
+                    None if created < 0 else rid[created],
+                    row[g.OI_RECEPTORS],
+                    row[g.OI_EDGES],
+                    imagined,
+                )
+            )
         return updates
 
     def _note_receptor(self, index: int, pose: Pose | None) -> None:
@@ -198,8 +237,9 @@ class Learner:
 
     def _prediction(self, t: float, r: int, activity: float, kept: bool) -> Prediction:
         ri = self._g.ri
-        return Prediction(t, int(ri[g.RI_ID, r]), int(ri[g.RI_SEQ, r]), int(ri[g.RI_CLS, r]),
-                          activity, kept)  # fmt: skip
+        return Prediction(
+            t, int(ri[g.RI_ID, r]), int(ri[g.RI_SEQ, r]), int(ri[g.RI_CLS, r]), activity, kept
+        )
 
     def feed_remote(
         self,
@@ -244,7 +284,11 @@ class Learner:
             if h.activity > best_alpha:
                 best, best_alpha = idx, h.activity
         if best >= 0:
-            b, off, off_n = self.params.bundle, int(st.pi[g.PI_OFF_BUNDLE]), int(st.pi[g.PI_OFF_BUNDLE_N])
+            b, off, off_n = (
+                self.params.bundle,
+                int(st.pi[g.PI_OFF_BUNDLE]),
+                int(st.pi[g.PI_OFF_BUNDLE_N]),
+            )
             cnt = int(st.gs[off_n + mod])
             row = off + mod * b
             if cnt == b:  # keep the last B lists: drop the oldest
@@ -260,8 +304,9 @@ class Learner:
         """
         tf = check_time(now, None)
         st = self._g
-        due, ta, r, act, kept = g.anticipate_kernel(st.rf, st.ri, st.ef, st.ei, st.gs, st.gf,
-                                                    st.pf, st.pi, tf)  # fmt: skip
+        due, ta, r, act, kept = g.anticipate_kernel(
+            st.rf, st.ri, st.ef, st.ei, st.gs, st.gf, st.pf, st.pi, tf
+        )
         if not due:
             return None
         return self._prediction(float(ta), int(r), float(act), bool(kept))

@@ -169,7 +169,7 @@ class _Graph:
             self.n_edges -= 1
 
     # activity ---------------------------------------------------------------
-    def _stimulate(self, r: _Receptor, s: float) -> tuple[float, _Edge | None, float]:
+    def _stimulate(self, r: _Receptor, s: float) -> tuple[float, _Edge | None, int]:
         """Step 2's activity of ``r``: returns (α, E*, X-per-modality count)."""
         p = self.p
         m, e_star = 0.0, None
@@ -347,8 +347,9 @@ class _Graph:
         for h in hyps:
             mirror = self.mirrors[mod].get(h.id)
             if mirror is None:
-                mirror = _Receptor(index=len(self.receptors), id=h.id, cls=-1, seq_id=h.seq_id,
-                                   pose=None, mod=mod)
+                mirror = _Receptor(
+                    index=len(self.receptors), id=h.id, cls=-1, seq_id=h.seq_id, pose=None, mod=mod
+                )
                 self.receptors.append(mirror)
                 self.mirrors[mod][h.id] = mirror
             mirror.alpha, mirror.t, mirror.seq_id = h.activity, t, h.seq_id
@@ -408,8 +409,11 @@ class ReferenceLearner:
         poses = None if pose is None else np.asarray(pose, dtype=np.float64)
         out = []
         for i in range(ts.size):
-            ps = None if poses is None else (float(poses[i, 0]), float(poses[i, 1]),
-                                             float(poses[i, 2]))
+            ps = (
+                None
+                if poses is None
+                else (float(poses[i, 0]), float(poses[i, 1]), float(poses[i, 2]))
+            )
             out.append(self.feed_event(float(ts[i]), int(ks[i]), float(ss[i]), ps))
         return out
 
@@ -464,28 +468,76 @@ class ReferenceLearner:
             return f"r{r.id}" if r.mod < 0 else f"m:{mods[r.mod]}:{r.id}"
 
         def edge(e: _Edge) -> dict[str, object]:
-            return {"src": key(e.src), "dst": key(e.dst), "delta": e.delta, "sigma": e.sigma,
-                    "omega": e.omega, "lambda": e.lam, "tau": e.tau}  # fmt: skip
+            return {
+                "src": key(e.src),
+                "dst": key(e.dst),
+                "delta": e.delta,
+                "sigma": e.sigma,
+                "omega": e.omega,
+                "lambda": e.lam,
+                "tau": e.tau,
+            }
 
         local = [r for r in g.receptors if r.mod < 0]
         return {
             "modality": self.modality,
             "stats": self.stats(),
             "receptors": [
-                {"id": r.id, "cls": r.cls, "seq_id": r.seq_id, "activity": r.alpha, "t": r.t,
-                 "pose": None if r.pose is None else list(r.pose)}
+                {
+                    "id": r.id,
+                    "cls": r.cls,
+                    "seq_id": r.seq_id,
+                    "activity": r.alpha,
+                    "t": r.t,
+                    "pose": None if r.pose is None else list(r.pose),
+                }
                 for r in local
-            ],  # fmt: skip
+            ],
             "mirrors": [
                 {"modality": mods[r.mod], "id": r.id, "activity": r.alpha, "t": r.t}
-                for r in g.receptors if r.mod >= 0
-            ],  # fmt: skip
+                for r in g.receptors
+                if r.mod >= 0
+            ],
             "edges": [edge(e) for r in local for e in r.outs],
             "cross_edges": [edge(e) for r in g.receptors if r.mod >= 0 for e in r.outs],
         }
 
     def to_bytes(self) -> bytes:
-        return pickle.dumps((self.SNAPSHOT_FORMAT, self.SNAPSHOT_VERSION, self.__dict__))
+        """A flat pickle (object references become indices, so depth stays 1)."""
+        g = self._graph
+        edges = [e for r in g.receptors for e in r.outs]
+        eidx = {id(e): i for i, e in enumerate(edges)}
+
+        def ri(r: _Receptor | None) -> int:
+            return -1 if r is None else r.index
+
+        receptors = [
+            {k: v for k, v in vars(r).items() if k not in ("ins", "outs")}
+            | {"ins": [eidx[id(e)] for e in r.ins], "outs": [eidx[id(e)] for e in r.outs]}
+            for r in g.receptors
+        ]
+        graph = {
+            k: v
+            for k, v in vars(g).items()
+            if k
+            not in ("receptors", "by_class", "mirrors", "bundle", "act", "L", "dream", "next_dst")
+        }
+        graph |= {
+            "act": [ri(r) for r in g.act],
+            "dream": [ri(r) for r in g.dream],
+            "L": ri(g.L),
+            "next_dst": ri(g.next_dst),
+            "bundle": [[ri(r) for r in b] for b in g.bundle],
+        }
+        state = {
+            "receptors": receptors,
+            "edges": [
+                (e.src.index, e.dst.index, e.delta, e.sigma, e.omega, e.lam, e.tau) for e in edges
+            ],
+            "graph": graph,
+            "learner": {k: v for k, v in vars(self).items() if k != "_graph"},
+        }
+        return pickle.dumps((self.SNAPSHOT_FORMAT, self.SNAPSHOT_VERSION, state))
 
     @classmethod
     def from_bytes(cls, data: bytes) -> ReferenceLearner:
@@ -496,5 +548,37 @@ class ReferenceLearner:
         if fmt != cls.SNAPSHOT_FORMAT or version != cls.SNAPSHOT_VERSION:
             raise SnapshotVersionError(f"unknown snapshot {fmt!r} version {version!r}")
         obj = cls.__new__(cls)
-        obj.__dict__.update(state)
+        obj.__dict__.update(state["learner"])
+        gd = dict(state["graph"])
+        g = _Graph(obj.params)
+        recs = [
+            _Receptor(**{k: v for k, v in d.items() if k not in ("ins", "outs")})
+            for d in state["receptors"]
+        ]
+        edges = [
+            _Edge(recs[a], recs[b], d, sg, om, lm, ta) for a, b, d, sg, om, lm, ta in state["edges"]
+        ]
+        for r, d in zip(recs, state["receptors"], strict=True):
+            r.ins = [edges[i] for i in d["ins"]]
+            r.outs = [edges[i] for i in d["outs"]]
+
+        def rec(i: int) -> _Receptor | None:
+            return None if i < 0 else recs[i]
+
+        g.receptors = recs
+        for r in recs:
+            if r.mod < 0:
+                g.by_class.setdefault(r.cls, []).append(r)
+            else:
+                while len(g.mirrors) <= r.mod:
+                    g.mirrors.append({})
+                g.mirrors[r.mod][r.id] = r
+        g.act = [recs[i] for i in gd.pop("act")]
+        g.dream = [recs[i] for i in gd.pop("dream")]
+        g.L, g.next_dst = rec(gd.pop("L")), rec(gd.pop("next_dst"))
+        g.bundle = [[recs[i] for i in b] for b in gd.pop("bundle")]
+        while len(g.mirrors) < len(g.bundle):
+            g.mirrors.append({})
+        g.__dict__.update(gd)
+        obj._graph = g
         return obj

@@ -40,8 +40,11 @@ VERSION = 1
 
 def _arr(a: np.ndarray) -> dict[str, Any]:
     a = np.ascontiguousarray(a)
-    return {"dtype": a.dtype.newbyteorder("<").str, "shape": list(a.shape),
-            "data": a.astype(a.dtype.newbyteorder("<"), copy=False).tobytes()}  # fmt: skip
+    return {
+        "dtype": a.dtype.newbyteorder("<").str,
+        "shape": list(a.shape),
+        "data": a.astype(a.dtype.newbyteorder("<"), copy=False).tobytes(),
+    }
 
 
 def _unarr(d: Any, name: str) -> np.ndarray:
@@ -59,10 +62,15 @@ def encode(lrn: Learner) -> bytes:
     nrec, hwm = st.n_receptors, int(st.gs[g.G_HWM])
     live = np.nonzero(st.cls_tab[0] >= 0)[0]
     used_cls = int(live[-1]) + 1 if live.size else 0
-    arrays = {
-        "rf": st.rf[:, :nrec], "ri": st.ri[:, :nrec], "ef": st.ef[:, :hwm], "ei": st.ei[:, :hwm],
-        "cls_tab": st.cls_tab[:, :used_cls], "gs": st.gs, "gf": st.gf,
-    }  # fmt: skip
+    arrays: dict[str, np.ndarray] = {
+        "rf": st.rf[:, :nrec],
+        "ri": st.ri[:, :nrec],
+        "ef": st.ef[:, :hwm],
+        "ei": st.ei[:, :hwm],
+        "cls_tab": st.cls_tab[:, :used_cls],
+        "gs": st.gs,
+        "gf": st.gf,
+    }
     for name, a in lrn._clusterer.arrays().items():
         arrays["clu_" + name] = a
     window = lrn._pre.state()
@@ -85,8 +93,13 @@ def encode(lrn: Learner) -> bytes:
         "counts": lrn.stats(),
         "remote_modalities": lrn.remote_modalities,
     }
-    doc = {"format": FORMAT, "version": VERSION, "header": header, "body": body,
-           "crc32": zlib.crc32(body)}  # fmt: skip
+    doc = {
+        "format": FORMAT,
+        "version": VERSION,
+        "header": header,
+        "body": body,
+        "crc32": zlib.crc32(body),
+    }
     return msgpack.packb(doc, use_bin_type=True)  # type: ignore[no-any-return]
 
 
@@ -137,8 +150,13 @@ def decode(data: bytes) -> Learner:
         st.ri = g._widen(arrays["ri"], g._doubled(64, max(nrec, 1)), -1)
         st.ef = g._widen(arrays["ef"], g._doubled(128, max(hwm, 1)), 0.0)
         st.ei = g._widen(arrays["ei"].astype(np.int32), g._doubled(128, max(hwm, 1)), -1)
-        st.cls_tab = g._widen(arrays["cls_tab"], g._doubled(64, max(arrays["cls_tab"].shape[1], 1)), -1)
-        if st.gs.size != int(st.pi[g.PI_OFF_BUNDLE_N]) + params.max_modalities or st.gf.size != g.NGF:
+        st.cls_tab = g._widen(
+            arrays["cls_tab"], g._doubled(64, max(arrays["cls_tab"].shape[1], 1)), -1
+        )
+        if (
+            st.gs.size != int(st.pi[g.PI_OFF_BUNDLE_N]) + params.max_modalities
+            or st.gf.size != g.NGF
+        ):
             raise CorruptSnapshotError("snapshot state does not match its parameters")
         if int(st.gs[g.G_NREC]) != nrec or int(st.gs[g.G_HWM]) != hwm:
             raise CorruptSnapshotError("snapshot counts do not match its arrays")
@@ -172,6 +190,7 @@ def _index(lrn: Learner) -> None:
     lrn._rec_seq = ri[g.RI_SEQ].tolist()
     lrn._rec_pose = [
         (float(rf[g.RF_PX, i]), float(rf[g.RF_PY, i]), float(rf[g.RF_PTH, i]))
-        if ri[g.RI_HASPOSE, i] == 1 and ri[g.RI_MOD, i] < 0 else None
+        if ri[g.RI_HASPOSE, i] == 1 and ri[g.RI_MOD, i] < 0
+        else None
         for i in range(n)
-    ]  # fmt: skip
+    ]

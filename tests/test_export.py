@@ -1,0 +1,44 @@
+"""Map export: GraphML loadable by networkx, JSON with the same content."""
+
+from __future__ import annotations
+
+import networkx as nx
+
+from dtem.core import Learner, RemoteHypothesis
+from dtem.core.reference import ReferenceLearner
+from streams import random_walk_events
+
+
+def build(cls: type):  # type: ignore[no-untyped-def]
+    lrn = cls(modality="laser")
+    for i, (t, k, s, pose) in enumerate(random_walk_events(1500, seed=5)):
+        lrn.feed_event(t, k, s, pose if i % 2 else None)
+        if i % 3 == 0:
+            lrn.feed_remote("sonar", [RemoteHypothesis(i % 13, 1, 0.8)], t=t)
+    return lrn
+
+
+def test_graphml_loads_in_networkx() -> None:
+    lrn = build(Learner)
+    st = lrn.stats()
+    g = nx.read_graphml(__import__("io").BytesIO(lrn.to_graphml().encode()))
+    assert g.number_of_nodes() == st["receptors"] + st["mirrors"]
+    assert g.number_of_edges() == st["edges"] + st["cross_edges"]
+    posed = [n for n, d in g.nodes(data=True) if "x" in d]
+    assert 0 < len(posed) < st["receptors"]
+    cross = [d for _, _, d in g.edges(data=True) if d["cross"]]
+    assert len(cross) == st["cross_edges"] > 0
+
+
+def test_json_matches_stats_and_the_reference() -> None:
+    fast, ref = build(Learner).to_json(), build(ReferenceLearner).to_json()
+    st = fast["stats"]
+    assert len(fast["receptors"]) == st["receptors"]
+    assert len(fast["edges"]) == st["edges"] and len(fast["cross_edges"]) == st["cross_edges"]
+    assert fast["receptors"] == ref["receptors"]
+
+    def key(e: dict) -> tuple:  # type: ignore[type-arg]
+        return e["src"], e["dst"], round(e["delta"], 9), round(e["omega"], 9)
+
+    assert sorted(map(key, fast["edges"])) == sorted(map(key, ref["edges"]))
+    assert sorted(map(key, fast["cross_edges"])) == sorted(map(key, ref["cross_edges"]))

@@ -1,0 +1,119 @@
+"""The numba learner against the reference oracle: every Update within 1e-9."""
+
+from __future__ import annotations
+
+from itertools import islice
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dtem.core import Learner, Params, Update
+from dtem.core.reference import ReferenceLearner
+from streams import random_walk_events, random_walk_samples
+
+DATA = (Path(__file__).resolve().parents[1] / ".." / "shared" / "data").resolve()
+FREIBURG = DATA / "carmen" / "freiburg-079-corrected.log.gz"
+
+
+def assert_same(u: Update | None, v: Update | None, where: object) -> None:
+    assert (u is None) == (v is None), where
+    if u is None or v is None:
+        return
+    assert (u.t, u.cls, u.pose, u.created, u.receptors, u.edges) == (
+        v.t,
+        v.cls,
+        v.pose,
+        v.created,
+        v.receptors,
+        v.edges,
+    ), where
+    assert u.similarity == pytest.approx(v.similarity, abs=1e-9), where
+    assert u.continuity == pytest.approx(v.continuity, abs=1e-9), where
+    assert [(h.id, h.seq_id, h.pose, h.sensors) for h in u.hypotheses] == [
+        (h.id, h.seq_id, h.pose, h.sensors) for h in v.hypotheses
+    ], where
+    for h, k in zip(u.hypotheses, v.hypotheses, strict=True):
+        assert h.activity == pytest.approx(k.activity, abs=1e-9), where
+    assert [(p.id, p.cls, p.kept) for p in u.imagined] == [
+        (p.id, p.cls, p.kept) for p in v.imagined
+    ], where
+    for p, q in zip(u.imagined, v.imagined, strict=True):
+        assert p.t == pytest.approx(q.t, abs=1e-9) and p.activity == pytest.approx(
+            q.activity, abs=1e-9
+        )
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize(
+    "params", [Params(), Params(anticipation=False, c_t=0.0, m_keep=8, m_pub=8)]
+)
+def test_random_event_streams(seed: int, params: Params) -> None:
+    fast, ref = Learner(params, modality="a"), ReferenceLearner(params, modality="a")
+    for i, (t, k, s, pose) in enumerate(random_walk_events(2500, seed=seed)):
+        assert_same(fast.feed_event(t, k, s, pose), ref.feed_event(t, k, s, pose), i)
+    assert fast.stats() == ref.stats()
+
+
+def test_batch_equals_per_call() -> None:
+    ev = list(random_walk_events(4000, seed=3))
+    t, k, s, pose = (np.array(c) for c in zip(*ev, strict=True))
+    one = Learner(modality="a")
+    per_call = [one.feed_event(*e) for e in ev]
+    batch = Learner(modality="a").feed_events(t, k, s, pose)
+    assert batch == per_call
+
+
+@pytest.mark.parametrize("seed", [0, 4])
+def test_samples_with_remote_input(seed: int) -> None:
+    p = Params(default_modality={"preprocess": {"smooth": 2}})
+    fast = {m: Learner(p, modality=m) for m in "ab"}
+    ref = {m: ReferenceLearner(p, modality=m) for m in "ab"}
+    streams = {
+        "a": random_walk_samples(4000, seed=seed),
+        "b": random_walk_samples(4000, seed=seed + 10),
+    }
+    cross = 0
+    for i in range(4000):
+        for m, other in (("a", "b"), ("b", "a")):
+            t, x, pose = next(streams[m])
+            u, v = fast[m].feed_sample(t, x, pose), ref[m].feed_sample(t, x, pose)
+            assert_same(u, v, (m, i))
+            if u is not None and v is not None:
+                fast[other].feed_remote(m, u.hypotheses, t=u.t)
+                ref[other].feed_remote(m, v.hypotheses, t=v.t)
+    for m in "ab":
+        assert fast[m].stats() == ref[m].stats()
+        cross += fast[m].stats()["cross_edges"]
+    assert cross > 100  # the remote input really made cross edges
+
+
+@pytest.mark.skipif(not FREIBURG.exists(), reason=f"shared data not found at {DATA}")
+def test_real_log_two_fused_halves() -> None:
+    from dtem.tools.logs import read_scans
+
+    pp = {"kind": "quantiles", "bins": 12, "max_range": 10.0, "smooth": 3}
+    p = Params(default_modality={"preprocess": pp, "clustering": {"radius": 0.08}})
+    fast = {m: Learner(p, modality=m) for m in ("left", "right")}
+    ref = {m: ReferenceLearner(p, modality=m) for m in ("left", "right")}
+    n_events = 0
+    for i, scan in enumerate(islice(read_scans(FREIBURG), 1500)):
+        half = scan.ranges.size // 2
+        ups = {}
+        for m, x in (("left", scan.ranges[:half]), ("right", scan.ranges[half:])):
+            u, v = (
+                fast[m].feed_sample(scan.t, x, scan.pose),
+                ref[m].feed_sample(scan.t, x, scan.pose),
+            )
+            assert_same(u, v, (m, i))
+            ups[m] = (u, v)
+        for m, other in (("left", "right"), ("right", "left")):
+            u, v = ups[m]
+            if u is not None and v is not None:
+                n_events += 1
+                fast[other].feed_remote(m, u.hypotheses, t=u.t)
+                ref[other].feed_remote(m, v.hypotheses, t=v.t)
+    assert n_events > 300
+    for m in fast:
+        assert fast[m].stats() == ref[m].stats()
+        assert fast[m].stats()["cross_edges"] > 0

@@ -1,0 +1,102 @@
+"""Determinism and the snapshot codec: restore-and-continue equals an uninterrupted run."""
+
+from __future__ import annotations
+
+import msgpack
+import pytest
+
+from dtem.core import (
+    CorruptSnapshotError,
+    Learner,
+    Params,
+    RemoteHypothesis,
+    SnapshotError,
+    SnapshotVersionError,
+)
+from dtem.core.reference import ReferenceLearner
+from dtem.core.snapshot import read_header
+from streams import random_walk_samples
+
+PARAMS = Params(default_modality={"preprocess": {"smooth": 3}})
+
+
+def run(cls: type, n: int = 2500, restore_at: int | None = None):  # type: ignore[no-untyped-def]
+    lrn = cls(PARAMS, modality="a")
+    ups = []
+    for i, (t, x, pose) in enumerate(random_walk_samples(n, seed=7)):
+        if i == restore_at:
+            lrn = cls.from_bytes(lrn.to_bytes())
+        if i % 5 == 0:
+            lrn.feed_remote(
+                "b", [RemoteHypothesis(i % 7, 1, 0.9), RemoteHypothesis(i % 3 + 7, 2, 0.4)], t=t
+            )
+        if i % 11 == 0:
+            while (p := lrn.anticipate(t)) is not None:
+                ups.append(p)
+        u = lrn.feed_sample(t, x, pose)
+        if u is not None:
+            ups.append(u)
+    return ups, lrn
+
+
+@pytest.mark.parametrize("cls", [Learner, ReferenceLearner])
+def test_runs_are_deterministic(cls: type) -> None:
+    (u1, l1), (u2, l2) = run(cls), run(cls)
+    assert u1 == u2
+    assert l1.to_bytes() == l2.to_bytes()
+
+
+@pytest.mark.parametrize("cls", [Learner, ReferenceLearner])
+@pytest.mark.parametrize("at", [0, 1, 997, 2000])
+def test_restore_then_continue_equals_uninterrupted(cls: type, at: int) -> None:
+    (u1, l1), (u2, l2) = run(cls), run(cls, restore_at=at)
+    assert u1 == u2
+    assert l1.stats() == l2.stats()
+    if cls is Learner:
+        assert l1.to_bytes() == l2.to_bytes()
+
+
+def test_snapshot_of_empty_learner_round_trips() -> None:
+    lrn = Learner(modality="x")
+    again = Learner.from_bytes(lrn.to_bytes())
+    assert again.stats() == lrn.stats() and again.modality == "x"
+    assert again.feed_sample(0.0, [1.0, 2.0]) is not None
+
+
+def test_header_is_readable_alone() -> None:
+    _, lrn = run(Learner, n=500)
+    h = read_header(lrn.to_bytes())
+    assert h["modality"] == "a" and h["counts"] == lrn.stats()
+    assert Params.model_validate(h["params"]) == PARAMS
+
+
+@pytest.fixture(scope="module")
+def snapshot() -> bytes:
+    return run(Learner, n=800)[1].to_bytes()
+
+
+@pytest.mark.parametrize("cut", [0, 1, 10, 1000, -1])
+def test_truncated_snapshot_is_rejected(snapshot: bytes, cut: int) -> None:
+    with pytest.raises(CorruptSnapshotError):
+        Learner.from_bytes(snapshot[:cut])
+
+
+def test_flipped_byte_is_rejected(snapshot: bytes) -> None:
+    data = bytearray(snapshot)
+    data[len(data) // 2] ^= 0x40
+    with pytest.raises(SnapshotError):
+        Learner.from_bytes(bytes(data))
+
+
+@pytest.mark.parametrize("field,value", [("version", 99), ("format", "other"), ("version", None)])
+def test_unknown_format_or_version_is_rejected(snapshot: bytes, field: str, value: object) -> None:
+    doc = msgpack.unpackb(snapshot)
+    doc[field] = value
+    with pytest.raises(SnapshotVersionError, match=r"version|format"):
+        Learner.from_bytes(msgpack.packb(doc))
+
+
+@pytest.mark.parametrize("data", [b"", b"garbage", msgpack.packb([1, 2, 3]), "text"])
+def test_garbage_is_rejected(data: object) -> None:
+    with pytest.raises(SnapshotError):
+        Learner.from_bytes(data)  # type: ignore[arg-type]
