@@ -159,7 +159,6 @@ class MapperNode:
         self.peers_seen: set[str] = set()
         self.last_event_t: float | None = None
         self.last_t: float | None = None  # last processed input time
-        self._last_in_t: float | None = None  # last accepted (queued) input time
         self._last_mono = time.monotonic()
         self._seq: int | None = None
         self._pending: deque[tuple[w.Sample | w.Event | w.Landmark, float]] = deque()
@@ -256,7 +255,7 @@ class MapperNode:
             self.learner = lrn
             self.labels = dict(snap.header.labels)
             self.samples = snap.header.samples
-            self.last_t = self._last_in_t = snap.header.t
+            self.last_t = snap.header.t
             self.events = int(snap.header.counts.get("events", 0))
             self.restored = True
             log.info("restored %s: %s", key, lrn.stats())
@@ -329,12 +328,14 @@ class MapperNode:
             self._reject(exc.reason, str(exc), s.key)
             self._done_input(None)
             return
-        if self._last_in_t is not None and msg.t < self._last_in_t:
-            why = f"time went backwards: {msg.t!r} after {self._last_in_t!r}"
+        # against the newest input that may still be learned (a queued one, or the
+        # last one the learner took): a rejected input never moves this clock
+        last = self._pending[-1][0].t if self._pending else self.last_t
+        if last is not None and msg.t < last:
+            why = f"time went backwards: {msg.t!r} after {last!r}"
             self._reject(TimeOrderError.reason, why, s.key)
             self._done_input(getattr(msg, "seq", None))
             return
-        self._last_in_t = msg.t
         self._pending.append((msg, time.monotonic()))
 
     def _on_remote(self, s: Incoming) -> None:
