@@ -4,10 +4,11 @@ This is what a mesh of nodes computes when a lock-step feeder drives them with
 the source clock (docs/architecture.md, "Determinism"): for each time ``t`` of
 the stream, in order,
 
-1. every modality's learner first receives every activity list of the other
-   modalities with time ``< t`` that it has not received yet, in the order of
-   ``(list time, modality name)``, with the list's own time (the source clock);
-2. then it is fed its own sample at ``t`` (if the stream has one for it);
+1. every modality with a sample at ``t`` first receives every activity list of
+   the other modalities with time ``< t`` that it has not received yet, in the
+   order of ``(list time, modality name)``, with the list's own time (the
+   source clock); a modality without a sample at ``t`` receives nothing;
+2. then it is fed its own sample at ``t``;
 3. the activity lists produced at ``t`` are delivered only afterwards (step 1
    of the next time).
 
@@ -62,6 +63,9 @@ def run_fused(
     for t, samples, pose in stream:
         produced: list[tuple[float, str, tuple[RemoteHypothesis, ...]]] = []
         for m in names:
+            x = samples.get(m)
+            if x is None:  # lists wait for the modality's next sample, as on a node
+                continue
             lrn = learners[m]
             todo = pending[m]
             if todo:
@@ -69,9 +73,6 @@ def run_fused(
                 for lt, sender, entries in todo:
                     lrn.feed_remote(sender, entries, lt)
                 todo.clear()
-            x = samples.get(m)
-            if x is None:
-                continue
             u = lrn.feed_sample(t, x, pose)
             if u is not None:
                 updates[m].append(u)

@@ -1,0 +1,106 @@
+"""Node logic in process, over the in-memory transport (no Zenoh sessions)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from dtem import schemas as w
+from dtem.core import Learner, Params
+from dtem.core.fusion import run_fused
+from dtem.mesh import keys
+from dtem.mesh.feeder import Feeder
+from dtem.mesh.node import MapperNode, NodeConfig
+from dtem.mesh.store import MapStore
+from dtem.mesh.transport import MemoryBus
+
+P = Params.model_validate(
+    {"default_modality": {"preprocess": {"kind": "quantiles", "bins": 18, "max_range": 10}}}
+)
+
+
+def _stream(n=300, seed=1, gaps=False):
+    rng = np.random.default_rng(seed)
+    protos = rng.uniform(0.5, 9.0, size=(6, 90))
+    for i in range(n):
+        x = protos[(i // 7) % 6] + rng.normal(0.0, 0.05, 90)
+        s = {"a": x[:45].astype(np.float32), "b": x[45:].astype(np.float32)}
+        if gaps and i % 5 == 0:
+            del s["b"]
+        yield i * 0.25, s, (float(i), 0.0, 0.0)
+
+
+@pytest.fixture
+def bus(tmp_path):
+    b = MemoryBus()
+    store = MapStore(b.transport(), tmp_path / "maps.db", mesh="t")
+    store.start()
+    yield b
+    store.stop()
+
+
+def _nodes(bus, **kw):
+    nodes = {}
+    for m in "ab":
+        cfg = NodeConfig(mesh="t", modality=m, snapshot_every=None, **kw)
+        nodes[m] = MapperNode(bus.transport(), cfg, params=P)
+        nodes[m].start()
+    return nodes
+
+
+@pytest.mark.parametrize("gaps", [False, True])
+def test_lock_step_nodes_compute_run_fused(bus, gaps):
+    nodes = _nodes(bus)
+    f = Feeder(bus.transport(), "t", ["a", "b"])
+    f.wait_ready(storage=True, timeout=10)
+    f.feed(_stream(gaps=gaps))
+    for n in nodes.values():
+        n.stop()
+    ref = {m: Learner(P, modality=m) for m in "ab"}
+    run_fused(ref, _stream(gaps=gaps))
+    for m, n in nodes.items():
+        assert n.learner.to_bytes() == ref[m].to_bytes()
+        assert n.learner.stats()["cross_edges"] > 0
+        assert not n.rejected
+
+
+def test_queries_restore_and_landmarks(bus):
+    nodes = _nodes(bus)
+    tp = bus.transport()
+    f = Feeder(tp, "t", ["a", "b"], sync=False)
+    f.wait_ready(timeout=10)
+    f.feed(_stream(100))
+    tp.put(keys.samples("t", "a"), w.encode(w.Landmark(t=100.0, label="door")))
+    tp.put(keys.samples("t", "a"), w.encode(w.Event(t=101.0, cls=3, similarity=0.8)))
+    f.drain()
+    (st,) = [w.decode(r.payload, (w.Status,)) for r in tp.get(keys.status("t", "a"))]
+    assert st.samples == 102 and st.peers == {"b": [nodes["b"].zid]}
+    (summary,) = [
+        w.decode(r.payload, (w.MapSummary,))
+        for r in tp.get(keys.map_("t", "a") + "?format=summary")
+    ]
+    assert summary.stats["receptors"] == nodes["a"].learner.stats()["receptors"]
+    (gml,) = tp.get(keys.map_("t", "a") + "?format=graphml")
+    assert b"graphml" in gml.payload
+    (js,) = tp.get(keys.map_("t", "a") + "?format=json")
+    assert isinstance(json.loads(js.payload), dict)
+    (bad,) = tp.get(keys.map_("t", "a") + "?format=nope")
+    assert not bad.ok
+    before = nodes["a"].learner.to_bytes()
+    for n in nodes.values():
+        n.stop()
+    again = MapperNode(bus.transport(), NodeConfig(mesh="t", modality="a"), params=P)
+    again.start()
+    assert again.restored and again.labels == {"door": 0}
+    assert again.learner.to_bytes() == before
+    again.stop()
+
+
+def test_no_storage_starts_a_new_map():
+    bus = MemoryBus()
+    n = MapperNode(bus.transport(), NodeConfig(mesh="t", modality="a", restore_timeout=0.1))
+    n.start()
+    assert not n.restored
+    n.stop()

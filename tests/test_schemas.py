@@ -1,0 +1,123 @@
+"""Wire models: round trips, rejection reasons, JSON Schema drift."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import msgpack
+import numpy as np
+import pytest
+
+from dtem import schemas as w
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_json_schemas_match_the_models():
+    drift = w.check_json_schemas(ROOT / "schemas")
+    assert not drift, f"regenerate with `dtem schemas --out schemas`: {drift}"
+    assert (ROOT / "schemas" / "README.md").is_file()
+
+
+def test_embedded_peer_config_is_router_config_peer():
+    from dtem.mesh.session import EMBEDDED_PEER_JSON5
+
+    text = (ROOT / "router_config" / "peer.json5").read_text(encoding="utf-8")
+    assert text == EMBEDDED_PEER_JSON5
+
+
+@pytest.mark.parametrize("dtype", ["<f4", "<f8", "<i4", "|u1"])
+def test_sample_round_trip_keeps_dtype_shape_and_values(dtype):
+    x = (np.arange(90) % 7).astype(dtype)
+    s = w.Sample(t=1.5, x=x, pose=(1.0, 2.0, 0.5), seq=3, sync={"a": 2})
+    back = w.decode(w.encode(s), (w.Sample,))
+    assert back.x.dtype == np.dtype(dtype) and back.x.shape == (90,)
+    np.testing.assert_array_equal(back.x, x)
+    assert (back.t, back.pose, back.seq, back.sync) == (1.5, (1.0, 2.0, 0.5), 3, {"a": 2})
+
+
+def test_array_layout_is_dtype_shape_bin():
+    raw = msgpack.unpackb(w.encode(w.Sample(t=0.0, x=np.ones(4, np.float32))))
+    assert raw["v"] == w.SCHEMA_VERSION and raw["type"] == "sample"
+    assert raw["x"] == {"dtype": "<f4", "shape": [4], "data": np.ones(4, np.float32).tobytes()}
+
+
+def test_hand_built_sample_from_another_language():
+    payload = msgpack.packb(
+        {"v": 1, "type": "sample", "t": 2.0,
+         "x": {"dtype": "<f8", "shape": [3], "data": np.array([1.0, 2, 3]).tobytes()}},
+        use_bin_type=True,
+    )  # fmt: skip
+    assert w.decode(payload, (w.Sample,)).x.tolist() == [1.0, 2.0, 3.0]
+
+
+def test_every_message_round_trips():
+    msgs = [
+        w.Event(t=1.0, cls=3, similarity=0.5, modality="a", n=1, created=2, continuity=0.1),
+        w.Landmark(t=1.0, label="door"),
+        w.ActivityList(
+            modality="a",
+            seq=0,
+            t=1.0,
+            receptors=2,
+            hypotheses=[w.HypothesisEntry(id=1, seq_id=0, activity=0.7)],
+        ),  # fmt: skip
+        w.Prediction(modality="a", t=1.0, id=1, seq_id=0, cls=2, activity=0.3, kept=True),
+        w.Progress(modality="a", zid="z", samples=3, lists=1, peers=["b"]),
+        w.MapSummary(modality="a", t=None, stats={"receptors": 1}),
+        w.Snapshot(
+            header=w.SnapshotHeader(
+                mesh="m", modality="a", t=1.0, created=2.0, params={}, counts={}
+            ),  # fmt: skip
+            learner=b"\x00\x01",
+        ),
+    ]
+    for m in msgs:
+        assert w.decode(w.encode(m), max_size=None) == m
+
+
+def _raw(**kw):
+    base = {"v": 1, "type": "sample", "t": 1.0,
+            "x": {"dtype": "<f4", "shape": [2], "data": bytes(8)}}  # fmt: skip
+    base.update(kw)
+    return msgpack.packb(base, use_bin_type=True)
+
+
+@pytest.mark.parametrize(
+    ("payload", "reason"),
+    [
+        (b"\xc1", "decode_error"),
+        (msgpack.packb([1, 2]), "decode_error"),
+        (_raw(v=2), "schema_version"),
+        (_raw(type="nope"), "wrong_type"),
+        (_raw(type="landmark"), "wrong_type"),
+        (_raw(t="soon"), "invalid_message"),
+        (_raw(extra=1), "invalid_message"),
+        (_raw(x={"dtype": "<f4", "shape": [3], "data": bytes(8)}), "invalid_message"),
+        (_raw(x={"dtype": ">f4", "shape": [2], "data": bytes(8)}), "invalid_message"),
+        (_raw(x={"dtype": "<f4", "shape": [2, 1], "data": bytes(8)}), "invalid_sample"),
+        (
+            _raw(
+                x={
+                    "dtype": "<f4",
+                    "shape": [2],
+                    "data": np.array([1, np.nan], np.float32).tobytes(),
+                }
+            ),
+            "invalid_sample",
+        ),  # fmt: skip
+        (b"\x00" * (w.MAX_PAYLOAD + 1), "too_large"),
+    ],
+)
+def test_bad_payloads_raise_with_their_reason(payload, reason):
+    with pytest.raises(w.InputError) as info:
+        w.decode(payload, (w.Sample, w.Event))
+    assert info.value.reason == reason
+
+
+def test_activity_list_naming_an_unknown_receptor():
+    raw = msgpack.packb({"v": 1, "type": "activity", "modality": "b", "seq": 0, "t": 1.0,
+                         "receptors": 2, "hypotheses": [{"id": 2, "seq_id": 0, "activity": 0.5}]})  # fmt: skip
+    with pytest.raises(w.UnknownReceptorError) as info:
+        w.decode(raw, (w.ActivityList,))
+    assert info.value.reason == "unknown_receptor"
