@@ -33,11 +33,16 @@ def test_lists_arrive_before_the_next_time_in_t_then_modality_order():
         (3.0, {"b": 0}, None),
     ]
     run_fused({"c": c, "a": a, "b": b}, stream)
-    assert a.calls == [("sample", 1.0), ("remote", "b", 1.0), ("remote", "c", 1.0),
-                       ("sample", 2.0)]  # fmt: skip
+    assert a.calls == [("sample", 1.0), ("remote", "b", 1.0), ("remote", "c", 1.0), ("sample", 2.0)]
     # b had no sample at 2.0: at 3.0 it gets t=1 lists first, then t=2, a before c
-    assert b.calls == [("sample", 1.0), ("remote", "a", 1.0), ("remote", "c", 1.0),
-                       ("remote", "a", 2.0), ("remote", "c", 2.0), ("sample", 3.0)]  # fmt: skip
+    assert b.calls == [
+        ("sample", 1.0),
+        ("remote", "a", 1.0),
+        ("remote", "c", 1.0),
+        ("remote", "a", 2.0),
+        ("remote", "c", 2.0),
+        ("sample", 3.0),
+    ]
 
 
 def _stream(n=300, seed=0):

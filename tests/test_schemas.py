@@ -44,10 +44,14 @@ def test_array_layout_is_dtype_shape_bin():
 
 def test_hand_built_sample_from_another_language():
     payload = msgpack.packb(
-        {"v": 1, "type": "sample", "t": 2.0,
-         "x": {"dtype": "<f8", "shape": [3], "data": np.array([1.0, 2, 3]).tobytes()}},
+        {
+            "v": 1,
+            "type": "sample",
+            "t": 2.0,
+            "x": {"dtype": "<f8", "shape": [3], "data": np.array([1.0, 2, 3]).tobytes()},
+        },
         use_bin_type=True,
-    )  # fmt: skip
+    )
     assert w.decode(payload, (w.Sample,)).x.tolist() == [1.0, 2.0, 3.0]
 
 
@@ -61,14 +65,14 @@ def test_every_message_round_trips():
             t=1.0,
             receptors=2,
             hypotheses=[w.HypothesisEntry(id=1, seq_id=0, activity=0.7)],
-        ),  # fmt: skip
+        ),
         w.Prediction(modality="a", t=1.0, id=1, seq_id=0, cls=2, activity=0.3, kept=True),
         w.Progress(modality="a", zid="z", samples=3, lists=1, peers=["b"]),
         w.MapSummary(modality="a", t=None, stats={"receptors": 1}),
         w.Snapshot(
             header=w.SnapshotHeader(
                 mesh="m", modality="a", t=1.0, created=2.0, params={}, counts={}
-            ),  # fmt: skip
+            ),
             learner=b"\x00\x01",
         ),
     ]
@@ -77,8 +81,12 @@ def test_every_message_round_trips():
 
 
 def _raw(**kw):
-    base = {"v": 1, "type": "sample", "t": 1.0,
-            "x": {"dtype": "<f4", "shape": [2], "data": bytes(8)}}  # fmt: skip
+    base = {
+        "v": 1,
+        "type": "sample",
+        "t": 1.0,
+        "x": {"dtype": "<f4", "shape": [2], "data": bytes(8)},
+    }
     base.update(kw)
     return msgpack.packb(base, use_bin_type=True)
 
@@ -105,7 +113,7 @@ def _raw(**kw):
                 }
             ),
             "invalid_sample",
-        ),  # fmt: skip
+        ),
         (b"\x00" * (w.MAX_PAYLOAD + 1), "too_large"),
     ],
 )
@@ -116,8 +124,17 @@ def test_bad_payloads_raise_with_their_reason(payload, reason):
 
 
 def test_activity_list_naming_an_unknown_receptor():
-    raw = msgpack.packb({"v": 1, "type": "activity", "modality": "b", "seq": 0, "t": 1.0,
-                         "receptors": 2, "hypotheses": [{"id": 2, "seq_id": 0, "activity": 0.5}]})  # fmt: skip
+    raw = msgpack.packb(
+        {
+            "v": 1,
+            "type": "activity",
+            "modality": "b",
+            "seq": 0,
+            "t": 1.0,
+            "receptors": 2,
+            "hypotheses": [{"id": 2, "seq_id": 0, "activity": 0.5}],
+        }
+    )
     with pytest.raises(w.UnknownReceptorError) as info:
         w.decode(raw, (w.ActivityList,))
     assert info.value.reason == "unknown_receptor"

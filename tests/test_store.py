@@ -37,8 +37,10 @@ def test_latest_versions_kept_and_selectable(tmp_path):
         _put_and_wait(tp, store, "dtem/m/maps/a", f"a{i}".encode())
     _put_and_wait(tp, store, "dtem/m/maps/b", b"b0")
     assert _get(tp, "dtem/m/maps/a") == [("dtem/m/maps/a", b"a4")]
-    assert sorted(_get(tp, "dtem/m/maps/**")) == [("dtem/m/maps/a", b"a4"),
-                                                  ("dtem/m/maps/b", b"b0")]  # fmt: skip
+    assert sorted(_get(tp, "dtem/m/maps/**")) == [
+        ("dtem/m/maps/a", b"a4"),
+        ("dtem/m/maps/b", b"b0"),
+    ]
     listing = msgpack.unpackb(_get(tp, "dtem/m/maps/a?versions")[0][1])
     assert [v["version"] for v in listing] == [5, 4, 3]  # the last 3 kept
     assert _get(tp, "dtem/m/maps/a?version=4") == [("dtem/m/maps/a", b"a3")]
