@@ -23,6 +23,7 @@ COMMANDS: tuple[str, ...] = (
     "dtem.tools.node_cmd",
     "dtem.tools.store_cmd",
     "dtem.tools.schemas_cmd",
+    "dtem.tools.evaluate",
 )
 
 
