@@ -48,6 +48,7 @@ import os
 import re
 import zipfile
 from collections.abc import Iterable, Iterator
+from contextlib import ExitStack
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import IO, Literal, cast
@@ -98,7 +99,7 @@ class LogFormatError(LogError, ValueError):
     """The file is not a log this module reads, or it cannot be used as one."""
 
 
-@dataclass(frozen=True, slots=True, eq=False)
+@dataclass(frozen=True, slots=True, eq=False, repr=False)
 class Scan:
     """One range reading of a log.
 
@@ -120,36 +121,38 @@ class Scan:
     angle_min: float | None = None
     angle_max: float | None = None
 
+    def __repr__(self) -> str:
+        return (
+            f"Scan(t={self.t!r}, {self.ranges.shape[0]} ranges, pose={self.pose!r}, "
+            f"index={self.index})"
+        )
+
 
 # -- opening -----------------------------------------------------------------------
 
 
-def _open_binary(path: Path) -> IO[bytes]:
-    """Open ``path`` for reading, decompressing by magic bytes."""
+def _open_binary(path: Path, stack: ExitStack) -> IO[bytes]:
+    """Open ``path`` for reading, decompressing by magic bytes; ``stack`` closes all."""
     try:
-        raw: IO[bytes] = open(path, "rb")  # noqa: SIM115 - returned to the caller
+        raw: IO[bytes] = stack.enter_context(open(path, "rb"))  # noqa: SIM115
     except OSError as exc:
         raise LogReadError(f"{path}: cannot open log: {exc.strerror or exc}") from exc
-    try:
-        magic = raw.read(6)
-        raw.seek(0)
-        if magic.startswith(b"\x1f\x8b"):
-            return cast(IO[bytes], gzip.GzipFile(fileobj=raw, mode="rb"))
-        if magic.startswith(b"BZh"):
-            return cast(IO[bytes], bz2.BZ2File(raw, mode="rb"))
-        if magic.startswith(b"\xfd7zXZ\x00"):
-            return cast(IO[bytes], lzma.LZMAFile(raw, mode="rb"))
-        if magic.startswith(b"PK\x03\x04"):
-            return _open_zip_member(path, raw)
-        return raw
-    except BaseException:
-        raw.close()
-        raise
+    magic = raw.read(6)
+    raw.seek(0)
+    if magic.startswith(b"\x1f\x8b"):
+        return cast(IO[bytes], stack.enter_context(gzip.GzipFile(fileobj=raw, mode="rb")))
+    if magic.startswith(b"BZh"):
+        return cast(IO[bytes], stack.enter_context(bz2.BZ2File(raw, mode="rb")))
+    if magic.startswith(b"\xfd7zXZ\x00"):
+        return cast(IO[bytes], stack.enter_context(lzma.LZMAFile(raw, mode="rb")))
+    if magic.startswith(b"PK\x03\x04"):
+        return _open_zip_member(path, raw, stack)
+    return raw
 
 
-def _open_zip_member(path: Path, raw: IO[bytes]) -> IO[bytes]:
+def _open_zip_member(path: Path, raw: IO[bytes], stack: ExitStack) -> IO[bytes]:
     try:
-        archive = zipfile.ZipFile(raw)
+        archive = stack.enter_context(zipfile.ZipFile(raw))
     except zipfile.BadZipFile as exc:
         raise LogFormatError(f"{path}: damaged zip archive: {exc}") from exc
     members = [
@@ -159,14 +162,14 @@ def _open_zip_member(path: Path, raw: IO[bytes]) -> IO[bytes]:
     ]
     if len(members) != 1:
         names = ", ".join(m.filename for m in members[:5]) or "nothing"
-        archive.close()
         raise LogFormatError(f"{path}: a zip log must hold exactly one file, it holds {names}")
-    return archive.open(members[0])
+    return stack.enter_context(archive.open(members[0]))
 
 
 def _read_text_lines(path: Path) -> Iterator[str]:
     """Lines of the (decompressed) file, decoded leniently."""
-    with _open_binary(path) as binary:
+    with ExitStack() as stack:
+        binary = _open_binary(path, stack)
         try:
             head = binary.read(_SNIFF_BYTES)
         except (OSError, EOFError, zipfile.BadZipFile, lzma.LZMAError) as exc:
@@ -174,7 +177,9 @@ def _read_text_lines(path: Path) -> Iterator[str]:
         if b"\x00" in head:
             raise LogFormatError(f"{path}: binary data, not a CARMEN log, g2o file or sonar CSV")
         stream = io.BufferedReader(_Prefixed(head, binary))
-        text = io.TextIOWrapper(stream, encoding="utf-8", errors="replace", newline=None)
+        text = stack.enter_context(
+            io.TextIOWrapper(stream, encoding="utf-8", errors="replace", newline=None)
+        )
         try:
             yield from text
         except (OSError, EOFError, zipfile.BadZipFile, lzma.LZMAError) as exc:
