@@ -1002,7 +1002,7 @@ def _table(report: Report) -> Iterable[str]:
         yield f"no poses: laps start at rows {list(report.lap_starts)}"
     yield (
         f"{'method':<22} {'AUC-PR':>7} {'R@100P':>7} {'R@99P':>7} "
-        f"{'queries':>8} {'answered':>9} {'revisits':>9}"
+        f"{'queries':>8} {'answered':>9} {'correct':>8} {'revisits':>9}"
     )
 
     def fmt(x: float) -> str:
@@ -1011,8 +1011,11 @@ def _table(report: Report) -> Iterable[str]:
     for r in report.results:
         yield (
             f"{r.name:<22} {fmt(r.auc_pr)} {fmt(r.r_at_100p)} {fmt(r.r_at_99p)} "
-            f"{r.queries:>8} {r.answered:>9} {r.revisits:>9}"
+            f"{r.queries:>8} {r.answered:>9} {r.correct:>8} {r.revisits:>9}"
         )
+    for r in report.results:
+        if r.too_recent:
+            yield f"{r.name}: {r.too_recent} answer(s) not counted, receptor 60 s old or younger"
     if report.all_scans:
         yield "(baselines queried on all scans; dtem on its events)"
 
