@@ -28,7 +28,8 @@ each, carrying a **score** (higher = more confident):
   counted**: the query stays, unanswered (neither right nor wrong). An event
   without hypotheses is unanswered too.
 - **baselines**: the same queries (the scans at the events' times; all scans
-  with ``--all-scans``), each matched only against scans older than 60 s.
+  with ``--all-scans``, while dtem stays scored on its events), each matched
+  against every scan of the log older than 60 s.
   Score: minus the matching distance. Answer: the matched scan's pose.
 
 An answer is **correct** if it is at the same place as the query (and the
@@ -65,7 +66,7 @@ is 11 million pairs × 15 shifts × 90 sectors; numpy broadcasting took about
 25 s of one core, the kernel takes a few seconds.
 
 Reproduction of the README's table (all scans as queries)
---------------------------------------------------------
+---------------------------------------------------------
 Measured with this module, README's figures in brackets:
 
 ==============  =================================  ===================================
@@ -108,7 +109,9 @@ same along their length. Of the nearest neighbour's 1000 most confident
 matches, 65 % lie within 5 % of a lap and 91 % within 10 %; its most confident
 answers include near-identical readings judged 10 % apart (laps 2 and 3),
 hence R@100P ≈ 0 there. Use the sonar figures to compare methods on that file,
-not with the laser logs.
+not with the laser logs. On all 5456 rows (24 sectors of 15°, shifts of ±1
+sector, wrapped) the nearest neighbour scores AUC-PR 0.859 and the sequence
+baseline 0.840; with a 5 % tolerance 0.469 and 0.429.
 """
 
 from __future__ import annotations
