@@ -71,8 +71,8 @@ NEI = 6
 ) = range(15)
 G_FIXED = 16
 # global float state
-GF_H, GF_LAST_T, GF_NEXT_T = range(3)
-NGF = 3
+GF_H, GF_LAST_T, GF_NEXT_T, GF_NEXT_EXPECT = range(4)
+NGF = 4
 # float params
 (
     P_CA,
@@ -92,7 +92,8 @@ NGF = 3
     P_KAPPA,
     P_CXD,
     P_DIM,
-) = range(17)
+    P_MARGIN,
+) = range(18)
 # int params
 (
     PI_M,
@@ -209,17 +210,20 @@ def _remove_edge(ri, ei, gs, e):
 
 # --------------------------------------------------------------- activity
 @kernel
-def _stimulate(rf, ri, ef, ei, gs, pf, r, s, xmax):
+def _stimulate(rf, ri, ef, ei, gs, pf, r, s, xmax, decay):
     """Activity of receptor ``r`` under stimulation ``s`` (§3.1 step 2).
 
-    Returns ``(alpha, e_star, sensors)``; ``e_star`` is -1 when no internal
-    input edge is active.
+    With ``decay``, cross edges into ``r`` that stay below ``alpha_low`` decay
+    in the same pass (their activity is already known). Returns ``(alpha,
+    e_star, sensors, dropped)``; ``e_star`` is -1 when no internal input edge
+    is active, ``dropped`` tells that an edge fell below ``omega_min``.
     """
     n_mods = gs[G_NMODS]
     for q in range(n_mods):
         xmax[q] = 0.0
     m = 0.0
     e_star = -1
+    dropped = False
     e = ri[RI_FIRST_IN, r]
     while e >= 0:
         a = _edge_activity(rf, ef, ei, e)
@@ -227,6 +231,9 @@ def _stimulate(rf, ri, ef, ei, gs, pf, r, s, xmax):
         if mod >= 0:
             if a > xmax[mod]:
                 xmax[mod] = a
+            if decay and a < pf[P_ALOW]:
+                ef[EF_OMEGA, e] -= s * ef[EF_LAM, e] * pf[P_CXD] * ef[EF_OMEGA, e]
+                dropped |= ef[EF_OMEGA, e] < pf[P_OMEGAMIN]
         elif a > m:
             m = a
             e_star = e
@@ -240,7 +247,7 @@ def _stimulate(rf, ri, ef, ei, gs, pf, r, s, xmax):
     x = min(pf[P_KAPPA], total)
     f = 1.0 - math.exp(-pf[P_CR] * (gs[G_N] - ri[RI_N, r]))
     alpha = 1.0 - math.exp(-s * f * (1.0 + pf[P_CA]) * (pf[P_EPS] + m + x))
-    return alpha, e_star, sensors
+    return alpha, e_star, sensors, dropped
 
 
 @kernel
@@ -272,7 +279,7 @@ def _in_act(gs, pi, r):
 
 
 @kernel
-def _schedule(rf, ri, ef, ei, gs, gf, pi):
+def _schedule(rf, ri, ef, ei, gs, gf, pf, pi):
     """Earliest anticipated event after the last one (§4)."""
     gs[G_NEXT_DST] = -1
     gf[GF_NEXT_T] = math.nan
@@ -289,10 +296,15 @@ def _schedule(rf, ri, ef, ei, gs, gf, pi):
         while e >= 0:
             dst = ei[EI_DST, e]
             if not _in_act(gs, pi, dst):
-                ta = rf[RF_T, src] + ef[EF_DELTA, e] / ef[EF_TAU, e]
-                if ta > gf[GF_LAST_T] and ta < best:
-                    best = ta
+                expect = rf[RF_T, src] + ef[EF_DELTA, e] / ef[EF_TAU, e]
+                trigger = (
+                    rf[RF_T, src]
+                    + (ef[EF_DELTA, e] + pf[P_MARGIN] * ef[EF_SIGMA, e]) / ef[EF_TAU, e]
+                )
+                if expect > gf[GF_LAST_T] and trigger < best:
+                    best = trigger
                     gs[G_NEXT_DST] = dst
+                    gf[GF_NEXT_EXPECT] = expect
             e = ei[EI_NEXT_OUT, e]
     if gs[G_NEXT_DST] >= 0:
         gf[GF_NEXT_T] = best
@@ -301,10 +313,10 @@ def _schedule(rf, ri, ef, ei, gs, gf, pi):
 @kernel
 def _imagine(rf, ri, ef, ei, gs, gf, pf, pi, xmax):
     """Imagine the scheduled event; returns ``(t, receptor, activity, kept)``."""
-    ta = gf[GF_NEXT_T]
+    ta = gf[GF_NEXT_EXPECT]
     r = gs[G_NEXT_DST]
     rf[RF_T, r] = ta
-    alpha, _e, _s = _stimulate(rf, ri, ef, ei, gs, pf, r, 1.0, xmax)
+    alpha, _e, _s, _d = _stimulate(rf, ri, ef, ei, gs, pf, r, 1.0, xmax, False)
     rf[RF_ALPHA, r] = alpha / pf[P_DIM]
     kept = rf[RF_ALPHA, r] > pf[P_ALOW]
     if kept:
@@ -318,7 +330,7 @@ def _imagine(rf, ri, ef, ei, gs, gf, pf, pi, xmax):
             gs[G_DREAM_N] += 1
     gf[GF_LAST_T] = ta
     gs[G_IMAG_ROW] += 1
-    _schedule(rf, ri, ef, ei, gs, gf, pi)
+    _schedule(rf, ri, ef, ei, gs, gf, pf, pi)
     return ta, r, rf[RF_ALPHA, r], kept
 
 
@@ -335,11 +347,13 @@ def _event(rf, ri, ef, ei, cls_tab, gs, gf, pf, pi, xmax, t, k, s, pose, has_pos
     a_high = pf[P_AHIGH]
     a_low = pf[P_ALOW]
     # 2. stimulate every receptor of class k
+    dropped = False
     r = cls_tab[0, k] if k < cls_tab.shape[1] else -1
     while r >= 0:
         rf[RF_S, r] = s
         rf[RF_T, r] = t
-        alpha, e_star, sensors = _stimulate(rf, ri, ef, ei, gs, pf, r, s, xmax)
+        alpha, e_star, sensors, dropped_in = _stimulate(rf, ri, ef, ei, gs, pf, r, s, xmax, True)
+        dropped |= dropped_in
         rf[RF_ALPHA, r] = alpha
         ri[RI_SENSORS, r] = sensors
         if alpha > a_high:
@@ -359,12 +373,8 @@ def _event(rf, ri, ef, ei, cls_tab, gs, gf, pf, pi, xmax, t, k, s, pose, has_pos
         while e >= 0:
             ef[EF_TAU, e] = tau_new if alpha > a_low else 1.0
             ef[EF_OMEGA, e] -= s * ef[EF_LAM, e] * pf[P_CD] * ef[EF_OMEGA, e]
+            dropped |= ef[EF_OMEGA, e] < pf[P_OMEGAMIN]
             e = ei[EI_NEXT_OUT, e]
-        e = ri[RI_FIRST_IN, r]
-        while e >= 0:
-            if ri[RI_MOD, ei[EI_SRC, e]] >= 0 and _edge_activity(rf, ef, ei, e) < a_low:
-                ef[EF_OMEGA, e] -= s * ef[EF_LAM, e] * pf[P_CXD] * ef[EF_OMEGA, e]
-            e = ei[EI_NEXT_IN, e]
         if alpha > a_low:
             _insert_act(rf, gs, pi, r)
         r = ri[RI_NEXT_CLS, r]
@@ -455,7 +465,7 @@ def _event(rf, ri, ef, ei, cls_tab, gs, gf, pf, pi, xmax, t, k, s, pose, has_pos
                 _create_edge(rf, ri, ef, ei, gs, pf, mirror, target, pf[P_OMEGA0])
             gs[pi[PI_OFF_BUNDLE_N] + mod] = 0
     # remove decayed edges below omega_min: outputs and cross inputs of class k
-    r = cls_tab[0, k] if k < cls_tab.shape[1] else -1
+    r = cls_tab[0, k] if k < cls_tab.shape[1] and dropped else -1
     while r >= 0:
         e = ri[RI_FIRST_OUT, r]
         while e >= 0:
@@ -471,7 +481,7 @@ def _event(rf, ri, ef, ei, cls_tab, gs, gf, pf, pi, xmax, t, k, s, pose, has_pos
             e = nxt
         r = ri[RI_NEXT_CLS, r]
     gf[GF_LAST_T] = t
-    _schedule(rf, ri, ef, ei, gs, gf, pi)
+    _schedule(rf, ri, ef, ei, gs, gf, pf, pi)
     # outputs
     m_pub = pi[PI_MPUB]
     nh = min(gs[G_ACT_N], m_pub)
@@ -572,6 +582,7 @@ class GraphStore:
                 p.kappa_x,
                 p.c_xd,
                 p.d_im,
+                p.anticipation_margin,
             ],
             dtype=np.float64,
         )
@@ -599,6 +610,7 @@ class GraphStore:
         self.gf = np.zeros(NGF, dtype=np.float64)
         self.gf[GF_LAST_T] = -math.inf
         self.gf[GF_NEXT_T] = math.nan
+        self.gf[GF_NEXT_EXPECT] = math.nan
         self.rf = np.zeros((NRF, rec_cap), dtype=np.float64)
         self.ri = np.full((NRI, rec_cap), -1, dtype=np.int64)
         self.ef = np.zeros((NEF, edge_cap), dtype=np.float64)

@@ -8,8 +8,10 @@ grows storage, and turns kernel outputs into :class:`~.types.Update` values.
 
 from __future__ import annotations
 
+import gc
 import math
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
@@ -23,6 +25,19 @@ from .preprocess import Preprocessor, check_sample
 from .types import Hypothesis, Pose, Prediction, RemoteHypothesis, Update
 
 __all__ = ["Learner"]
+
+
+@contextmanager
+def _gc_paused() -> Iterator[None]:
+    """Pause the cyclic GC while building many small acyclic tuples: its
+    generation-2 passes over a big map otherwise cost as much as the kernel."""
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
 
 
 class Learner:
@@ -56,6 +71,15 @@ class Learner:
         self.last_time: float | None = None
         self.samples = 0
         self._wi, self._wf = self._g.out_layout()
+        self._one = (
+            np.zeros(1),
+            np.zeros(1, dtype=np.int64),
+            np.zeros(1),
+            np.zeros((1, 3)),
+            np.zeros(1, dtype=np.int64),
+            np.zeros((1, self._wi), dtype=np.int64),
+            np.zeros((1, self._wf)),
+        )
 
     # ------------------------------------------------------------- inputs
     @property
@@ -80,15 +104,54 @@ class Learner:
         ev = self._clusterer.step(self._pre.push(v))
         if ev is None:
             return None
-        return self._run(
-            np.array([tf]), np.array([ev[0]], dtype=np.int64), np.array([ev[1]]), [pose]
-        )[0]
+        return self._run_one(tf, ev[0], ev[1], pose)
 
     def feed_event(self, t: float, cls: int, similarity: float, pose: Pose | None = None) -> Update:
         """Feed one pre-computed event (a cluster transition)."""
         tf, k, s, ps = check_event(t, cls, similarity, pose, self.last_time)
         self.last_time = tf
-        return self._run(np.array([tf]), np.array([k], dtype=np.int64), np.array([s]), [ps])[0]
+        return self._run_one(tf, k, s, ps)
+
+    def _run_one(self, t: float, k: int, s: float, pose: Pose | None) -> Update:
+        """One event through preallocated one-row buffers (the per-call path)."""
+        st = self._g
+        if (
+            k >= st.cls_tab.shape[1]
+            or st.n_receptors >= st.rf.shape[1]
+            or st.free_edges() < st.edges_per_event()
+        ):
+            st.ensure(receptors=max(1, st.n_receptors), edges=st.edges_per_event() * 64, max_cls=k)
+        ts, ks, ss, pa, has, out_i, out_f = self._one
+        ts[0], ks[0], ss[0] = t, k, s
+        if pose is None:
+            has[0] = 0
+        else:
+            pa[0] = pose
+            has[0] = 1
+        first_new = st.n_receptors
+        g.feed_events_kernel(
+            st.rf,
+            st.ri,
+            st.ef,
+            st.ei,
+            st.cls_tab,
+            st.gs,
+            st.gf,
+            st.pf,
+            st.pi,
+            ts,
+            ks,
+            ss,
+            pa,
+            has,
+            out_i,
+            out_f,
+        )
+        if st.n_receptors > first_new:
+            self._rec_id.append(int(st.ri[g.RI_ID, first_new]))
+            self._rec_seq.append(int(st.ri[g.RI_SEQ, first_new]))
+            self._rec_pose.append(pose)
+        return self._updates(ts, ks, ss, [pose], out_i, out_f)[0]
 
     def feed_events(
         self, t: object, cls: object, similarity: object, pose: object = None
@@ -143,16 +206,15 @@ class Learner:
             if ps is not None:
                 pa[i] = ps
                 has[i] = 1
-        out_i = np.zeros((n, self._wi), dtype=np.int64)
-        out_f = np.zeros((n, self._wf), dtype=np.float64)
+        out_i = np.empty((n, self._wi), dtype=np.int64)
+        out_f = np.empty((n, self._wf), dtype=np.float64)
         st.ensure(max_cls=int(ks.max()))
+        first_new = st.n_receptors
         done = 0
         while done < n:
             # room for a doubling's worth of events, at least one
-            st.ensure(
-                receptors=min(n - done, max(1, st.n_receptors)),
-                edges=st.edges_per_event() * min(n - done, max(1, st.n_receptors)),
-            )
+            room = min(n - done, max(1, st.n_receptors))
+            st.ensure(receptors=room, edges=st.edges_per_event() * room)
             k = g.feed_events_kernel(
                 st.rf,
                 st.ri,
@@ -172,6 +234,11 @@ class Learner:
                 out_f[done:],
             )
             done += int(k)
+        # receptors the kernel created are consecutive, in event order
+        if st.n_receptors > first_new:
+            self._rec_id += st.ri[g.RI_ID, first_new : st.n_receptors].tolist()
+            self._rec_seq += st.ri[g.RI_SEQ, first_new : st.n_receptors].tolist()
+            self._rec_pose += [poses[i] for i in np.flatnonzero(out_i[:, g.OI_CREATED] >= 0)]
         return self._updates(ts, ks, ss, poses, out_i, out_f)
 
     def _updates(
@@ -188,19 +255,37 @@ class Learner:
         of = out_f.tolist()
         tl, kl, sl = ts.tolist(), ks.tolist(), ss.tolist()
         rid, rseq, rpose = self._rec_id, self._rec_seq, self._rec_pose
+        updates: list[Update] = []
+        with _gc_paused():
+            self._build(updates, tl, kl, sl, poses, oi, of, rid, rseq, rpose, mp)
+        return updates
+
+    def _build(
+        self,
+        updates: list[Update],
+        tl: list[float],
+        kl: list[int],
+        sl: list[float],
+        poses: list[Pose | None],
+        oi: list[list[int]],
+        of: list[list[float]],
+        rid: list[int],
+        rseq: list[int],
+        rpose: list[Pose | None],
+        mp: int,
+    ) -> None:
         hi, hs, pi_, pf_ = g.OI_FIXED, g.OI_FIXED + mp, g.OI_FIXED + 2 * mp, g.OF_FIXED + mp
-        updates = []
+        nh_, cr_, np_, rc_, ed_ = g.OI_NHYP, g.OI_CREATED, g.OI_NPRED, g.OI_RECEPTORS, g.OI_EDGES
+        h_, ha_ = g.OF_H, g.OF_FIXED
+        make = tuple.__new__
         for i in range(len(tl)):
             row, frow = oi[i], of[i]
-            created = row[g.OI_CREATED]
-            if created >= 0:
-                self._note_receptor(created, poses[i])
             hyps = tuple(
-                Hypothesis(rid[r], rseq[r], frow[g.OF_FIXED + j], rpose[r], row[hs + j])
-                for j, r in enumerate(row[hi : hi + row[g.OI_NHYP]])
+                make(Hypothesis, (rid[r], rseq[r], frow[ha_ + j], rpose[r], row[hs + j]))
+                for j, r in enumerate(row[hi : hi + row[nh_]])
             )
             imagined: tuple[Prediction, ...] = ()
-            if row[g.OI_NPRED]:
+            if row[np_]:
                 imagined = tuple(
                     self._prediction(
                         frow[pf_ + 2 * q],
@@ -208,32 +293,22 @@ class Learner:
                         frow[pf_ + 2 * q + 1],
                         bool(row[pi_ + 2 * q + 1]),
                     )
-                    for q in range(row[g.OI_NPRED])
+                    for q in range(row[np_])
                 )
-            updates.append(
-                Update(
-                    tl[i],
-                    kl[i],
-                    sl[i],
-                    poses[i],
-                    hyps,
-                    frow[g.OF_H],
-                    None if created < 0 else rid[created],
-                    row[g.OI_RECEPTORS],
-                    row[g.OI_EDGES],
-                    imagined,
-                )
+            created = row[cr_]
+            fields = (
+                tl[i],
+                kl[i],
+                sl[i],
+                poses[i],
+                hyps,
+                frow[h_],
+                None if created < 0 else rid[created],
+                row[rc_],
+                row[ed_],
+                imagined,
             )
-        return updates
-
-    def _note_receptor(self, index: int, pose: Pose | None) -> None:
-        while len(self._rec_id) <= index:
-            self._rec_id.append(-1)
-            self._rec_seq.append(-1)
-            self._rec_pose.append(None)
-        self._rec_id[index] = int(self._g.ri[g.RI_ID, index])
-        self._rec_seq[index] = int(self._g.ri[g.RI_SEQ, index])
-        self._rec_pose[index] = pose
+            updates.append(make(Update, fields))
 
     def _prediction(self, t: float, r: int, activity: float, kept: bool) -> Prediction:
         ri = self._g.ri
@@ -278,6 +353,9 @@ class Learner:
                 st.ri[g.RI_SENSORS, idx] = 1
                 st.ri[g.RI_HASPOSE, idx] = 0
                 self._mirror_of[(mod, h.id)] = idx
+                self._rec_id.append(h.id)  # keep the per-receptor lists aligned
+                self._rec_seq.append(h.seq_id)
+                self._rec_pose.append(None)
             st.rf[g.RF_ALPHA, idx] = h.activity
             st.rf[g.RF_T, idx] = tl
             st.ri[g.RI_SEQ, idx] = h.seq_id

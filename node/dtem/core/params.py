@@ -98,6 +98,9 @@ class Params(_Frozen):
     # anticipation
     anticipation: bool = Field(True, description="imagine missed events (ALGORITHM §4)")
     d_im: float = Field(2.0, gt=1.0, description="damping of imagined events")
+    anticipation_margin: float = Field(
+        2.0, ge=0.0, description="an event is missed once overdue by this many tolerances σ"
+    )
     max_imagined: int = Field(
         3, ge=0, le=64, description="imagined events in a row between real events"
     )

@@ -140,6 +140,7 @@ class _Graph:
         self.imagined_in_row = 0
         self.next_t: float | None = None
         self.next_dst: _Receptor | None = None
+        self.next_expect: float | None = None
 
     # edges ----------------------------------------------------------------
     def create_edge(self, a: _Receptor, b: _Receptor, omega: float | None = None) -> _Edge | None:
@@ -312,7 +313,14 @@ class _Graph:
 
     # §4 -----------------------------------------------------------------------
     def _schedule(self) -> None:
-        self.next_t, self.next_dst = None, None
+        """The earliest anticipated event after the last one (§4).
+
+        (reconstructed) The expected time is ``t_src + δ/τ``; an event counts
+        as missed once it is ``anticipation_margin`` tolerances overdue, so
+        the trigger is ``t_src + (δ + margin·σ)/τ``: ordinary timing jitter
+        imagines nothing.
+        """
+        self.next_t, self.next_dst, self.next_expect = None, None, None
         if not self.p.anticipation or self.imagined_in_row >= self.p.max_imagined:
             return
         in_act = {id(r) for r in self.act}
@@ -320,13 +328,14 @@ class _Graph:
             for e in src.outs:
                 if id(e.dst) in in_act:
                     continue
-                ta = src.t + e.delta / e.tau  # (reconstructed): the time-warped delay
-                if ta > self.last_t and (self.next_t is None or ta < self.next_t):
-                    self.next_t, self.next_dst = ta, e.dst
+                expect = src.t + e.delta / e.tau
+                trigger = src.t + (e.delta + self.p.anticipation_margin * e.sigma) / e.tau
+                if expect > self.last_t and (self.next_t is None or trigger < self.next_t):
+                    self.next_t, self.next_dst, self.next_expect = trigger, e.dst, expect
 
     def imagine(self) -> Prediction:
-        assert self.next_t is not None and self.next_dst is not None
-        p, ta, r = self.p, self.next_t, self.next_dst
+        assert self.next_expect is not None and self.next_dst is not None
+        p, ta, r = self.p, self.next_expect, self.next_dst
         r.t = ta
         alpha, _, _ = self._stimulate(r, 1.0)
         r.alpha = alpha / p.d_im
