@@ -60,11 +60,16 @@ def register(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    import sys
+
     from dtem.core import Params
     from dtem.mesh.node import MapperNode, NodeConfig
     from dtem.mesh.session import open_session, options_from_args
     from dtem.mesh.transport import ZenohTransport
 
+    # the learner thread and Zenoh's callback thread hand the GIL back and forth
+    # per sample; the default 5 ms switch interval would dominate the latency
+    sys.setswitchinterval(0.0005)
     params = Params.from_file(args.params) if args.params else None
     cfg = NodeConfig(
         mesh=args.mesh,
@@ -116,7 +121,9 @@ def standalone(reg: Any, name: str, argv: list[str] | None) -> int:
     parser = argparse.ArgumentParser(prog="dtem")
     parser.add_argument("-v", "--verbose", action="count", default=0)
     reg(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args([name, *(sys.argv[1:] if argv is None else argv)])
+    rest = list(sys.argv[1:] if argv is None else argv)
+    verbose = [a for a in rest if a in ("-v", "-vv", "--verbose")]
+    args = parser.parse_args([*verbose, name, *(a for a in rest if a not in verbose)])
     level = (logging.WARNING, logging.INFO, logging.DEBUG)[min(args.verbose, 2)]
     logging.basicConfig(level=level, format="%(asctime)s %(name)s %(levelname)s: %(message)s")
     try:

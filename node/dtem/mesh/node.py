@@ -185,7 +185,8 @@ class MapperNode:
             ("progress", keys.progress(m, mod)),
             ("maps", self._key_maps),
         ):
-            self._pubs[name] = self.tp.publisher(key)
+            # activity lists are what other nodes wait for: never held for batching
+            self._pubs[name] = self.tp.publisher(key, express=name in ("activity", "progress"))
         enq = self._q.put
         limit = self.cfg.max_queued
 

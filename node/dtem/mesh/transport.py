@@ -75,7 +75,10 @@ class Transport(Protocol):
 
     @property
     def zid(self) -> str: ...
-    def publisher(self, key: str) -> Publisher: ...
+    def publisher(self, key: str, *, express: bool = False) -> Publisher:
+        """``express``: send at once instead of batching (latency over throughput)."""
+        ...
+
     def put(self, key: str, payload: bytes) -> None: ...
     def subscribe(self, key_expr: str, callback: Callable[[Incoming], None]) -> Closeable: ...
     def serve(
@@ -165,9 +168,11 @@ class ZenohTransport:
     def zid(self) -> str:
         return self._zid
 
-    def publisher(self, key: str) -> Publisher:
+    def publisher(self, key: str, *, express: bool = False) -> Publisher:
         return _ZPublisher(
-            self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+            self.session.declare_publisher(
+                key, congestion_control=zenoh.CongestionControl.BLOCK, express=express
+            )
         )
 
     def put(self, key: str, payload: bytes) -> None:
@@ -179,7 +184,10 @@ class ZenohTransport:
                 Incoming(str(s.key_expr), s.payload.to_bytes(), s.kind == zenoh.SampleKind.DELETE)
             )
 
-        return _Undeclare(self.session.declare_subscriber(key_expr, on_sample))
+        # the callback only enqueues, so it may run on Zenoh's own thread
+        # (indirect=False): one thread hop less per sample
+        handler = zenoh.handlers.Callback(on_sample, indirect=False)
+        return _Undeclare(self.session.declare_subscriber(key_expr, handler))
 
     def serve(
         self, key_expr: str, callback: Callable[[IncomingQuery], None], *, complete: bool = False
@@ -344,7 +352,7 @@ class MemoryTransport:
     def zid(self) -> str:
         return self._zid
 
-    def publisher(self, key: str) -> Publisher:
+    def publisher(self, key: str, *, express: bool = False) -> Publisher:
         return _MemPublisher(self._bus, key)
 
     def put(self, key: str, payload: bytes) -> None:

@@ -1,0 +1,334 @@
+"""Mesh benchmark (one run, JSON on stdout).
+
+    python tools/bench/mesh.py [--samples 40000] [--latency 1000] [--log LOG]
+
+Measures, on this machine and in this run:
+
+- ``raw``: Zenoh put → subscriber throughput between two processes with
+  sample-sized payloads, and ping-pong round trips (one-way = half);
+- ``node``: samples/s a ``dtem node`` process sustains from a feeder over
+  Zenoh without loss (windowed feeding, 90-beam scans), checked by its
+  status (every sample processed, none rejected or dropped);
+- ``latency``: from a sample's publication to the resulting activity list
+  arriving back in this process (p50, p99), next to the learner's own step
+  time measured in process on the same samples.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import os
+import platform
+import queue
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[2]
+LOG = ROOT / ".." / "shared" / "data" / "carmen" / "freiburg-079-corrected.log.gz"
+PARAMS = {
+    "default_modality": {
+        "preprocess": {"kind": "quantiles", "bins": 18, "max_range": 10.0, "smooth": 3}
+    }
+}
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def pct(xs: list[float], q: float) -> float:
+    return float(np.percentile(np.asarray(xs), q)) if xs else float("nan")
+
+
+# ------------------------------------------------------------------ helper roles
+
+
+def role_sub(port: int) -> None:
+    """Count samples on bench/raw; answer bench/ping with bench/pong; report counts."""
+    from dtem.mesh.session import loopback_options, open_session
+
+    s = open_session(loopback_options(port))
+    count = [0, 0.0, 0.0]
+    done = threading.Event()
+
+    def on_raw(smp: Any) -> None:
+        if count[0] == 0:
+            count[1] = time.perf_counter()
+        count[0] += 1
+        count[2] = time.perf_counter()
+
+    pong = s.declare_publisher("bench/pong")
+    subs = [
+        s.declare_subscriber("bench/raw", on_raw),
+        s.declare_subscriber("bench/ping", lambda smp: pong.put(smp.payload)),
+        s.declare_subscriber("bench/end", lambda smp: done.set()),
+    ]
+    tok = s.liveliness().declare_token("bench/@sub")
+    done.wait(600)
+    s.put("bench/count", json.dumps({"n": count[0], "dt": count[2] - count[1]}).encode())
+    time.sleep(0.2)  # let the report leave before the session closes
+    del subs, tok
+    s.close()
+
+
+# ------------------------------------------------------------------ measurements
+
+
+def scans90(log: Path, n: int) -> list[tuple[float, np.ndarray, Any]]:
+    import gc
+    import warnings
+
+    from dtem.tools.logs import read_scans
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ResourceWarning)
+        it = read_scans(log)
+        base = [
+            (s.t, np.asarray(s.ranges)[::4].astype(np.float32), s.pose)
+            for s in itertools.islice(it, 4791)
+        ]
+        it.close()  # type: ignore[attr-defined]
+        gc.collect()
+    # repeat the log with increasing time to reach n samples
+    out = []
+    span = base[-1][0] - base[0][0] + 1.0
+    for k in range(n):
+        t, x, pose = base[k % len(base)]
+        out.append((t + span * (k // len(base)), x, pose))
+    return out
+
+
+def bench_raw(tp: Any, port: int, payload: bytes, n: int, pings: int) -> dict[str, Any]:
+    import zenoh
+
+    s = tp.session
+    alive = threading.Event()
+    watch = s.liveliness().declare_subscriber(
+        "bench/@sub",
+        lambda smp: alive.set() if smp.kind == zenoh.SampleKind.PUT else None,
+        history=True,
+    )
+    proc = subprocess.Popen([sys.executable, __file__, "--role", "sub", "--port", str(port)])
+    try:
+        assert alive.wait(60), "raw subscriber did not come up"
+        pub = s.declare_publisher("bench/raw", congestion_control=zenoh.CongestionControl.BLOCK)
+        while not pub.matching_status.matching:  # type: ignore[attr-defined]
+            time.sleep(0.01)
+        report: queue.SimpleQueue[bytes] = queue.SimpleQueue()
+        rep = s.declare_subscriber("bench/count", lambda smp: report.put(smp.payload.to_bytes()))
+        pongs: queue.SimpleQueue[float] = queue.SimpleQueue()
+        pong = s.declare_subscriber("bench/pong", lambda smp: pongs.put(time.perf_counter()))
+        ping = s.declare_publisher("bench/ping")
+        while not ping.matching_status.matching:  # type: ignore[attr-defined]
+            time.sleep(0.01)
+        rtts = []
+        for i in range(pings + 20):
+            t0 = time.perf_counter()
+            ping.put(payload)
+            t1 = pongs.get(timeout=10)
+            if i >= 20:
+                rtts.append(t1 - t0)
+        t0 = time.perf_counter()
+        for _ in range(n):
+            pub.put(payload)
+        pub_dt = time.perf_counter() - t0
+        s.put("bench/end", b"")
+        got = json.loads(report.get(timeout=60))
+        del rep, pong, watch
+        return {
+            "payload_bytes": len(payload),
+            "messages": n,
+            "received": got["n"],
+            "put_per_s": n / pub_dt,
+            "sub_per_s": got["n"] / got["dt"] if got["dt"] > 0 else None,
+            "one_way_p50_us": pct(rtts, 50) / 2 * 1e6,
+            "one_way_p99_us": pct(rtts, 99) / 2 * 1e6,
+            "rtt_p50_us": pct(rtts, 50) * 1e6,
+        }
+    finally:
+        proc.wait(30)
+
+
+def start_node(port: int, mesh: str, tmp: Path) -> subprocess.Popen[bytes]:
+    pf = tmp / "params.json"
+    pf.write_text(json.dumps(PARAMS))
+    return subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "dtem.tools.node_cmd",
+            "--mesh",
+            mesh,
+            "--modality",
+            "bench",
+            "--params",
+            str(pf),
+            "--no-restore",
+            "--snapshot-every",
+            "0",
+            "--connect",
+            f"tcp/127.0.0.1:{port}",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+
+
+def bench_node(tp: Any, mesh: str, samples: list[Any]) -> dict[str, Any]:
+    from dtem import schemas as w
+    from dtem.mesh import keys
+    from dtem.mesh.feeder import Feeder
+
+    f = Feeder(tp, mesh, ["bench"], sync=False, rate=None, window=8192, timeout=120)
+    f.wait_ready(timeout=60)
+    # warm up (numba caches, allocation)
+    warm = len(samples) // 10
+    f.feed((t, {"bench": x}, p) for t, x, p in samples[:warm])
+    t0 = time.perf_counter()
+    n = f.feed((t, {"bench": x}, p) for t, x, p in samples[warm:])
+    dt = time.perf_counter() - t0
+    f.close()
+    (st,) = [w.decode(r.payload, (w.Status,)) for r in tp.get(keys.status(mesh, "bench")) if r.ok]
+    return {
+        "samples": n,
+        "beams": int(samples[0][1].size),
+        "seconds": dt,
+        "samples_per_s": n / dt,
+        "lossless": st.samples == len(samples[: warm + n]) and not st.rejected,
+        "node_status": {"samples": st.samples, "rejected": st.rejected, "events": st.events},
+    }
+
+
+def bench_latency(tp: Any, mesh: str, samples: list[Any], n: int) -> dict[str, Any]:
+    from dtem import schemas as w
+    from dtem.mesh import keys
+
+    arrivals: queue.SimpleQueue[tuple[float, bytes]] = queue.SimpleQueue()
+    sub = tp.subscribe(
+        keys.activity(mesh, "bench"), lambda s: arrivals.put((time.perf_counter(), s.payload))
+    )
+    pub = tp.publisher(keys.samples(mesh, "bench"), express=True)  # a live sensor: no batching
+    lat = []
+    t_base = samples[-1][0] + 10.0
+    sent: dict[float, float] = {}
+    for i in range(n):
+        _, x, pose = samples[i % len(samples)]
+        ts = t_base + i * 0.25
+        sent[ts] = time.perf_counter()
+        pub.put(w.encode(w.Sample(t=ts, x=x, pose=pose)))
+        # one at a time: wait briefly for a list, if this sample makes an event
+        try:
+            t_arr, payload = arrivals.get(timeout=0.005)
+        except queue.Empty:
+            continue
+        msg = w.decode(payload, (w.ActivityList,))
+        if msg.t in sent:
+            lat.append(t_arr - sent[msg.t])
+    sub.close()
+    return {
+        "samples": n,
+        "events": len(lat),
+        "p50_us": pct(lat, 50) * 1e6,
+        "p99_us": pct(lat, 99) * 1e6,
+    }
+
+
+def learner_step(samples: list[Any]) -> dict[str, Any]:
+    from dtem import schemas as w
+    from dtem.core import Learner, Params
+
+    lrn = Learner(Params.model_validate(PARAMS), modality="bench")
+    times, ev_times = [], []
+    for t, x, pose in samples:
+        t0 = time.perf_counter()
+        u = lrn.feed_sample(t, x, pose)
+        dt = time.perf_counter() - t0
+        (ev_times if u is not None else times).append(dt)
+    payload = w.encode(w.Sample(t=1.0, x=samples[0][1]))
+    t0 = time.perf_counter()
+    for _ in range(5000):
+        w.decode(payload, (w.Sample,))
+    dec = (time.perf_counter() - t0) / 5000
+    return {
+        "step_p50_us": pct(times + ev_times, 50) * 1e6,
+        "event_step_p50_us": pct(ev_times, 50) * 1e6,
+        "decode_us": dec * 1e6,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--samples", type=int, default=40_000)
+    ap.add_argument("--latency", type=int, default=2000)
+    ap.add_argument("--raw", type=int, default=100_000)
+    ap.add_argument("--log", type=Path, default=LOG)
+    ap.add_argument("--role", choices=("sub",), help=argparse.SUPPRESS)
+    ap.add_argument("--port", type=int, help=argparse.SUPPRESS)
+    a = ap.parse_args(argv)
+    if a.role == "sub":
+        role_sub(a.port)
+        return 0
+
+    import tempfile
+
+    from dtem import schemas as w
+    from dtem.mesh import keys
+    from dtem.mesh.session import loopback_options, open_session
+    from dtem.mesh.transport import ZenohTransport
+
+    sys.setswitchinterval(0.0005)  # as dtem node does
+    samples = scans90(a.log.resolve(), a.samples)
+    step = learner_step(samples[:5000])
+    port = free_port()
+    tp = ZenohTransport(open_session(loopback_options(port, listen=True)))
+    out: dict[str, Any] = {
+        "machine": {
+            "cpus": os.cpu_count(),
+            "python": platform.python_version(),
+            "platform": platform.platform(),
+        },
+    }
+    try:
+        payload = w.encode(w.Sample(t=1.0, x=samples[0][1], seq=0))
+        out["raw"] = bench_raw(tp, port, payload, a.raw, 2000)
+        mesh = f"bench{os.getpid()}"
+        up = threading.Event()
+        h = tp.watch(keys.nodes_all(mesh), lambda k, alive: up.set() if alive else None)
+        with tempfile.TemporaryDirectory() as tmp:
+            node = start_node(port, mesh, Path(tmp))
+            try:
+                assert up.wait(60), "node did not come up"
+                out["node"] = bench_node(tp, mesh, samples)
+                out["latency"] = bench_latency(tp, mesh, samples, a.latency)
+            finally:
+                node.terminate()
+                node.wait(60)
+        h.close()
+    finally:
+        tp.close()
+    out["learner"] = step
+    lat = out["latency"]["p50_us"]
+    bound = 2 * out["raw"]["one_way_p50_us"] + step["event_step_p50_us"]
+    out["targets"] = {
+        "node_samples_per_s>=20000": out["node"]["samples_per_s"] >= 20_000,
+        "latency_p50<=2*raw_one_way+step": lat <= bound,
+        "bound_us": bound,
+    }
+    json.dump(out, sys.stdout, indent=2)
+    print()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
