@@ -51,10 +51,43 @@ def _drop_link(nbr_id, nbr_w, deg, a, b):
 
 
 @kernel
+def _sq_dist(centres, i, y, bound):
+    """Squared distance of centre ``i`` to ``y``, or a partial sum above ``bound``.
+
+    Four accumulators break the chain of dependent additions (4x faster than
+    one); the result is deterministic, and within rounding of numpy's sum.
+    """
+    d = y.shape[0]
+    a0 = 0.0
+    a1 = 0.0
+    a2 = 0.0
+    a3 = 0.0
+    j = 0
+    while j + 4 <= d:
+        e0 = centres[i, j] - y[j]
+        e1 = centres[i, j + 1] - y[j + 1]
+        e2 = centres[i, j + 2] - y[j + 2]
+        e3 = centres[i, j + 3] - y[j + 3]
+        a0 += e0 * e0
+        a1 += e1 * e1
+        a2 += e2 * e2
+        a3 += e3 * e3
+        j += 4
+        if (j & 15) == 0 and (a0 + a1) + (a2 + a3) > bound:
+            return (a0 + a1) + (a2 + a3)
+    while j < d:
+        e0 = centres[i, j] - y[j]
+        a0 += e0 * e0
+        j += 1
+    return (a0 + a1) + (a2 + a3)
+
+
+@kernel
 def _cluster_step(
-    centres, nbr_id, nbr_w, deg, state, y, radius, eta_w, eta_n, link_decay, link_min, hyst
+    centres, nbr_id, nbr_w, deg, mark, state, y, radius, eta_w, eta_n, link_decay, link_min, hyst
 ):
-    """One sample. ``state = [n_centres, prev_winner]``.
+    """One sample. ``state = [n_centres, prev_winner, visit stamp]``; ``mark``
+    holds each centre's last visit stamp (scratch, not part of the state).
 
     Returns ``(code, cls, similarity)``: code EVENT, NO_EVENT, or a GROW_* code
     (nothing was changed; grow the named storage and call again).
@@ -69,23 +102,36 @@ def _cluster_step(
         state[0] = 1
         state[1] = 0
         return EVENT, 0, 1.0
+    # Nearest and second-nearest centre. The previous winner and its linked
+    # neighbours go first: they are usually nearest, so the bound `second`
+    # is tight early and most other centres stop after a few dimensions.
+    # Ties go to the lower index, whatever the visiting order.
     best = math.inf
     second = math.inf
     w = -1
     v = -1
-    for i in range(n):
-        acc = 0.0
-        for j in range(d):
-            diff = centres[i, j] - y[j]
-            acc += diff * diff
-            if acc > second:
-                break
-        if acc < best:
+    stamp = state[2] + 1
+    state[2] = stamp
+    n_first = 0
+    if prev >= 0:
+        n_first = 1 + deg[prev]
+    for q in range(n_first + n):
+        if q < n_first:
+            i = prev if q == 0 else nbr_id[prev, q - 1]
+            if mark[i] == stamp:
+                continue
+            mark[i] = stamp
+        else:
+            i = q - n_first
+            if mark[i] == stamp:
+                continue
+        acc = _sq_dist(centres, i, y, second)
+        if acc < best or (acc == best and i < w):
             second = best
             v = w
             best = acc
             w = i
-        elif acc < second:
+        elif acc < second or (acc == second and (v < 0 or i < v)):
             second = acc
             v = i
     dw = math.sqrt(best)
@@ -104,11 +150,7 @@ def _cluster_step(
         return GROW_LINKS, -1, 0.0
     d_prev = math.inf
     if prev >= 0:
-        acc = 0.0
-        for j in range(d):
-            diff = centres[prev, j] - y[j]
-            acc += diff * diff
-        d_prev = math.sqrt(acc)
+        d_prev = math.sqrt(_sq_dist(centres, prev, y, math.inf))
     for j in range(d):
         centres[w, j] = centres[w, j] + eta_w * (y[j] - centres[w, j])
     for q in range(deg[w]):
@@ -149,7 +191,8 @@ class Clusterer:
         self.nbr_id = np.full((16, 4), -1, dtype=np.int64)
         self.nbr_w = np.zeros((16, 4), dtype=np.float64)
         self.deg = np.zeros(16, dtype=np.int64)
-        self.state = np.array([0, -1], dtype=np.int64)
+        self.state = np.array([0, -1, 0], dtype=np.int64)
+        self.mark = np.zeros(16, dtype=np.int64)
 
     @property
     def n_centres(self) -> int:
@@ -167,6 +210,7 @@ class Clusterer:
                 self.nbr_id,
                 self.nbr_w,
                 self.deg,
+                self.mark,
                 self.state,
                 y,
                 p.radius,
@@ -191,6 +235,7 @@ class Clusterer:
         self.nbr_id = _grown(self.nbr_id, cap, -1)
         self.nbr_w = _grown(self.nbr_w, cap, 0.0)
         self.deg = _grown(self.deg, cap, 0)
+        self.mark = _grown(self.mark, cap, 0)
 
     def _grow_links(self) -> None:
         k = self.nbr_id.shape[1] * 2
@@ -225,6 +270,7 @@ class Clusterer:
         c.nbr_w = _grown(np.asarray(a["nbr_w"], dtype=np.float64).reshape(n, -1), cap, 0.0)
         c.deg = _grown(np.asarray(a["deg"], dtype=np.int64), cap, 0)
         c.state = np.asarray(a["state"], dtype=np.int64).copy()
+        c.mark = np.zeros(cap, dtype=np.int64)
         return c
 
 
