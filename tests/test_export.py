@@ -42,3 +42,14 @@ def test_json_matches_stats_and_the_reference() -> None:
 
     assert sorted(map(key, fast["edges"])) == sorted(map(key, ref["edges"]))
     assert sorted(map(key, fast["cross_edges"])) == sorted(map(key, ref["cross_edges"]))
+
+
+def test_cross_inputs_name_the_remote_receptors() -> None:
+    fast, ref = build(Learner), build(ReferenceLearner)
+    total = 0
+    for rid in range(fast.stats()["receptors"]):
+        a, b = fast.cross_inputs(rid), ref.cross_inputs(rid)
+        assert [(m, i) for m, i, _ in a] == [(m, i) for m, i, _ in b]
+        assert all(m == "sonar" and 0 <= i < 13 and 0 < w <= 1 for m, i, w in a)
+        total += len(a)
+    assert total == fast.stats()["cross_edges"]

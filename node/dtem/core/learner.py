@@ -390,6 +390,33 @@ class Learner:
         return self._prediction(float(ta), int(r), float(act), bool(kept))
 
     # ------------------------------------------------------------- output
+    def cross_inputs(self, receptor: int) -> list[tuple[str, int, float]]:
+        """Cross edges into local receptor ``receptor`` (an id), as
+        ``(remote modality, remote receptor id, weight ω)``, strongest first.
+
+        With a landmark modality this is the receptor's landmark association
+        (ALGORITHM §6): the remote ids name that modality's receptors.
+        """
+        st = self._g
+        if not 0 <= receptor < int(st.gs[g.G_NLOCAL]):
+            raise InvalidRemoteError(f"no local receptor {receptor}")
+        index = self._local_index(receptor)
+        mods = self.remote_modalities
+        out: list[tuple[str, int, float]] = []
+        e = int(st.ri[g.RI_FIRST_IN, index])
+        while e >= 0:
+            src = int(st.ei[g.EI_SRC, e])
+            mod = int(st.ri[g.RI_MOD, src])
+            if mod >= 0:
+                out.append((mods[mod], int(st.ri[g.RI_ID, src]), float(st.ef[g.EF_OMEGA, e])))
+            e = int(st.ei[g.EI_NEXT_IN, e])
+        return sorted(out, key=lambda c: -c[2])
+
+    def _local_index(self, receptor: int) -> int:
+        """Storage index of local receptor id ``receptor``."""
+        ri = self._g.ri[:, : self._g.n_receptors]
+        return int(np.flatnonzero((ri[g.RI_MOD] < 0) & (ri[g.RI_ID] == receptor))[0])
+
     def stats(self) -> dict[str, int]:
         gs = self._g.gs
         return {

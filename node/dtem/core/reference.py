@@ -456,6 +456,15 @@ class ReferenceLearner:
             return None
         return g.imagine()
 
+    def cross_inputs(self, receptor: int) -> list[tuple[str, int, float]]:
+        """Cross edges into local receptor ``receptor``: (modality, remote id, ω)."""
+        mods = sorted(self._remote_index, key=self._remote_index.__getitem__)
+        local = [r for r in self._graph.receptors if r.mod < 0]
+        if not 0 <= receptor < len(local):
+            raise InvalidRemoteError(f"no local receptor {receptor}")
+        out = [(mods[e.src.mod], e.src.id, e.omega) for e in local[receptor].ins if e.src.mod >= 0]
+        return sorted(out, key=lambda c: -c[2])
+
     def stats(self) -> dict[str, int]:
         g = self._graph
         return {
