@@ -55,11 +55,11 @@ def median_rate(fn: Callable[[], int], repeats: int) -> float:
 def grown(cls: type, receptors: int, seed: int = 0) -> tuple[Any, float]:
     """A learner whose map holds about ``receptors`` receptors, and its clock.
 
-    Two receptors per place on average (P = receptors/2), so every map size
-    has about 20 receptors per event class.
+    P = receptors places, about one receptor per place once the walk has
+    covered them, so every map size has about 10 receptors per event class.
     """
     lrn = cls(Params(), modality="bench")
-    places = max(20, receptors // 2)
+    places = max(20, receptors)
     t_end = 0.0
     while lrn.stats()["receptors"] < receptors:
         t, k, s = walk(max(1000, receptors // 4), places, seed, t_end)
@@ -85,7 +85,7 @@ def bench_events(sizes: list[int], ref_max: int, window: int, repeats: int) -> l
         row["receptors_actual"] = lrn.stats()["receptors"]
         row["edges_actual"] = lrn.stats()["edges"]
         n = max(2000, min(window, size // 5))
-        t, k, s = walk(n, max(20, size // 2), 1000, t_end)
+        t, k, s = walk(n, max(20, size), 1000, t_end)
         tl, kl, sl = t.tolist(), k.tolist(), s.tolist()
 
         def timed(feed: Callable[[Any], None], restore: Callable[[], Any]) -> float:
@@ -229,7 +229,7 @@ def main() -> int:
         "machine": {"python": platform.python_version(), "cpus": __import__("os").cpu_count()},
         "stream": {
             "places_per_class": 10,
-            "receptors_per_place": 2,
+            "receptors_per_place": 1,
             "jumps": JUMPS,
             "timing_jitter": JITTER,
             "similarity_min": S_MIN,

@@ -119,11 +119,14 @@ OF_FIXED = 1
 @kernel
 def _edge_activity(rf, ef, ei, e):
     src = ei[EI_SRC, e]
+    amp = rf[RF_ALPHA, src] * ef[EF_OMEGA, e]
+    if amp == 0.0:
+        return 0.0  # an inactive source: skip the exp (the product is 0 either way)
     dst = ei[EI_DST, e]
     dt = rf[RF_T, dst] - rf[RF_T, src]
     z = ef[EF_TAU, e] * dt - ef[EF_DELTA, e]
     sig = ef[EF_SIGMA, e]
-    return rf[RF_ALPHA, src] * ef[EF_OMEGA, e] * math.exp(-(z * z) / (2.0 * sig * sig))
+    return amp * math.exp(-(z * z) / (2.0 * sig * sig))
 
 
 @kernel
