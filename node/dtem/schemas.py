@@ -19,6 +19,8 @@ Errors raised here::
     │   ├── WrongTypeError        a message type this key does not take ("wrong_type")
     │   └── MessageError          fields fail validation ("invalid_message")
     ├── InvalidSampleError        NaN / inf / non-1-D sample ("invalid_sample")
+    ├── InvalidLabelError         an empty, too long or control-character landmark
+    │                             label ("invalid_label"); also a ValueError
     └── InvalidRemoteError
         └── UnknownReceptorError  an activity list names an id >= its sender's
                                   receptor count ("unknown_receptor")
@@ -28,6 +30,7 @@ from __future__ import annotations
 
 import json
 import math
+import unicodedata
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Annotated, Any, ClassVar, Literal, TypeVar
@@ -36,6 +39,7 @@ import msgpack
 import numpy as np
 import numpy.typing as npt
 from pydantic import (
+    AfterValidator,
     BaseModel,
     ConfigDict,
     Field,
@@ -49,6 +53,7 @@ from pydantic import (
 from dtem.core.errors import InputError, InvalidRemoteError, InvalidSampleError
 
 __all__ = [
+    "MAX_LABEL_BYTES",
     "MAX_PAYLOAD",
     "MESSAGE_TYPES",
     "SCHEMA_VERSION",
@@ -56,6 +61,7 @@ __all__ = [
     "DecodeError",
     "Event",
     "HypothesisEntry",
+    "InvalidLabelError",
     "Landmark",
     "MapSummary",
     "Message",
@@ -72,6 +78,7 @@ __all__ = [
     "WireError",
     "WrongTypeError",
     "check_json_schemas",
+    "check_label",
     "decode",
     "encode",
     "json_schemas",
@@ -118,6 +125,47 @@ class MessageError(WireError):
 
 class UnknownReceptorError(InvalidRemoteError):
     reason = "unknown_receptor"
+
+
+class InvalidLabelError(InputError):
+    """A landmark label that is empty, longer than :data:`MAX_LABEL_BYTES` in
+    UTF-8, or holds control characters."""
+
+    reason = "invalid_label"
+
+
+# --------------------------------------------------------------------- labels
+
+MAX_LABEL_BYTES = 256
+"""Longest landmark label, in bytes of UTF-8."""
+
+
+def check_label(label: object) -> str:
+    """``label`` if it is a valid landmark label, else raise :class:`InvalidLabelError`.
+
+    A label is a non-blank string of at most :data:`MAX_LABEL_BYTES` bytes of
+    UTF-8 without control characters (Unicode categories Cc, Zl, Zp: newlines,
+    tabs, escapes), so it prints on one line everywhere it is shown.
+    """
+    if not isinstance(label, str):
+        raise InvalidLabelError(f"a landmark label is a string, got {type(label).__name__}")
+    if not label.strip():
+        raise InvalidLabelError("empty landmark label")
+    try:
+        size = len(label.encode("utf-8"))
+    except UnicodeEncodeError:
+        raise InvalidLabelError(f"landmark label {label!r} is not valid Unicode") from None
+    if size > MAX_LABEL_BYTES:
+        raise InvalidLabelError(
+            f"landmark label of {size} bytes (UTF-8); at most {MAX_LABEL_BYTES}"
+        )
+    for i, c in enumerate(label):
+        if unicodedata.category(c) in ("Cc", "Zl", "Zp"):
+            raise InvalidLabelError(
+                f"landmark label {label!r} holds a control character (U+{ord(c):04X} "
+                f"at position {i})"
+            )
+    return label
 
 
 # --------------------------------------------------------------------- arrays
@@ -179,6 +227,16 @@ NDArray = Annotated[
 """A numpy array field: a numpy array in Python, ``{dtype, shape, data}`` on the wire."""
 
 Pose = tuple[float, float, float]
+Label = Annotated[
+    str,
+    Field(
+        description="a landmark label: non-blank, at most 256 bytes of UTF-8, "
+        "no control characters",
+        # checked (in bytes) by check_label, so every bad label is "invalid_label"
+        json_schema_extra={"minLength": 1, "maxLength": MAX_LABEL_BYTES},
+    ),
+    AfterValidator(check_label),
+]
 Time = Annotated[float, Field(allow_inf_nan=False, description="seconds, the stream's clock")]
 
 
@@ -243,8 +301,8 @@ class Landmark(Message):
     TYPE: ClassVar[str] = "landmark"
     type: Literal["landmark"] = "landmark"
     t: Time
-    label: str = Field(min_length=1, max_length=256)
-    pose: Pose | None = None
+    label: Label
+    pose: Pose | None = Field(default=None, description="where it was given, evaluation only")
 
 
 class HypothesisEntry(BaseModel):
@@ -257,6 +315,18 @@ class HypothesisEntry(BaseModel):
     activity: float = Field(allow_inf_nan=False)
     sensors: int = Field(default=1, ge=1)
     pose: Pose | None = None
+    label: Label | None = Field(
+        default=None,
+        description="the landmark label of this receptor (lists of a landmark modality)",
+    )
+    landmark: Label | None = Field(
+        default=None,
+        description="the strongest landmark label associated with this receptor through "
+        "cross edges from a landmark modality's mirrors (ALGORITHM §6)",
+    )
+    landmark_weight: float | None = Field(
+        default=None, allow_inf_nan=False, description="ω of that cross edge"
+    )
 
 
 class ActivityList(Message):
@@ -343,6 +413,15 @@ class Status(Message):
     restored: bool
     queued: int
     stats: dict[str, Any] = Field(description="the learner's stats()")
+    t: float | None = Field(default=None, description="time of the last published list")
+    continuity: float | None = Field(default=None, description="continuity after it")
+    top: list[HypothesisEntry] = Field(
+        default_factory=list,
+        description="its hypotheses, best first, with their landmark labels where known",
+    )
+    labels: dict[str, int] = Field(
+        default_factory=dict, description="landmark label -> class (a landmark node)"
+    )
 
 
 class MapSummary(Message):
@@ -370,6 +449,11 @@ class SnapshotHeader(BaseModel):
     counts: dict[str, Any] = Field(description="the learner's stats()")
     samples: int = Field(default=0, ge=0)
     labels: dict[str, int] = Field(default_factory=dict, description="landmark label -> class")
+    remote_labels: dict[str, dict[str, str]] = Field(
+        default_factory=dict,
+        description="landmark labels learned from other modalities' activity lists: "
+        "modality -> {receptor id (decimal): label}",
+    )
 
 
 class Snapshot(Message):
