@@ -6,6 +6,13 @@ publishing and replying. Nothing else touches the state, so there are no
 locks around it.
 
 Inputs (``dtem/<m>/<mod>/samples``): samples, pre-computed events, landmarks.
+Landmarks (ALGORITHM §6): a landmark input's label is mapped to a class
+(:attr:`MapperNode.labels`, kept in the snapshot) and learned as an event of
+similarity 1; the node's lists then carry each receptor's ``label``. Every node
+remembers the labels other modalities' lists carry (:attr:`MapperNode.remote_labels`,
+also kept in the snapshot) and annotates its own hypotheses with the strongest
+label associated through cross edges (``landmark``, :meth:`MapperNode.landmark_of`).
+
 Fusion: the other modalities' activity lists (``dtem/<m>/*/activity``) are
 buffered and applied just before the next own input. A sample carrying
 ``sync`` (a lock-step feeder, see docs/architecture.md) waits until the named
@@ -69,6 +76,7 @@ class LearnerLike(Protocol):
     def stats(self) -> dict[str, int]: ...
     def to_graphml(self) -> str: ...
     def to_json(self) -> dict[str, Any]: ...
+    def cross_inputs(self, receptor: int) -> list[tuple[str, int, float]]: ...
 
 
 @dataclass(frozen=True)
@@ -148,6 +156,11 @@ class MapperNode:
         self.learner: LearnerLike = self._factory(params, mod)
         self.restored = False
         self.labels: dict[str, int] = {}
+        """Landmark label -> event class (a landmark node); persisted with snapshots."""
+        self.remote_labels: dict[str, dict[int, str]] = {}
+        """Remote modality -> {receptor id: landmark label}, from their lists."""
+        self._rec_label: dict[int, str] = {}  # own receptor id -> its landmark label
+        self.last_list: w.ActivityList | None = None
         self.samples = 0
         self.events = 0
         self.lists_out = 0
@@ -255,12 +268,44 @@ class MapperNode:
                 continue
             self.learner = lrn
             self.labels = dict(snap.header.labels)
+            self.remote_labels = {
+                mod: {int(i): lab for i, lab in ids.items()}
+                for mod, ids in snap.header.remote_labels.items()
+            }
+            self._rec_label = self._receptor_labels(lrn, self.labels)
             self.samples = snap.header.samples
             self.last_t = snap.header.t
             self.events = int(snap.header.counts.get("events", 0))
             self.restored = True
             log.info("restored %s: %s", key, lrn.stats())
             return
+
+    @staticmethod
+    def _receptor_labels(lrn: LearnerLike, labels: dict[str, int]) -> dict[int, str]:
+        """Own receptor id -> label, from the classes of a restored map."""
+        if not labels:
+            return {}
+        by_cls = {c: lab for lab, c in labels.items()}
+        return {
+            int(r["id"]): by_cls[int(r["cls"])]
+            for r in lrn.to_json()["receptors"]
+            if int(r["cls"]) in by_cls
+        }
+
+    def landmark_of(self, receptor: int) -> tuple[str, float] | None:
+        """The strongest landmark label associated with own receptor ``receptor``
+        through cross edges, with the edge weight ω (ALGORITHM §6); None if none."""
+        if not self.remote_labels:
+            return None
+        try:
+            inputs = self.learner.cross_inputs(receptor)
+        except InputError:
+            return None
+        for mod, rid, omega in inputs:  # strongest first
+            label = self.remote_labels.get(mod, {}).get(rid)
+            if label is not None:
+                return label, omega
+        return None
 
     # ----------------------------------------------------------------- the loop
     def _loop(self) -> None:
@@ -310,7 +355,9 @@ class MapperNode:
         elif kind is _Kind.MAP:
             self._answer(item, self._on_map)
         elif kind is _Kind.STATUS:
-            self._answer(item, lambda q: q.reply(q.key, w.encode(self.status())))
+            # the node's own key, not the query's: `dtem/M/*/status` gets one reply a node
+            key = keys.status(self.cfg.mesh, self.cfg.modality)
+            self._answer(item, lambda q: q.reply(key, w.encode(self.status())))
 
     # ----------------------------------------------------------------- inputs
     def _reject(self, reason: str, detail: str, key: str) -> None:
@@ -358,6 +405,9 @@ class MapperNode:
         if msg.seq != n:
             log.warning("list %s#%d from %s after %d lists", msg.modality, msg.seq, msg.zid, n)
         self._recv[msg.modality] = (msg.zid, msg.seq + 1)
+        for h in msg.hypotheses:
+            if h.label is not None:
+                self.remote_labels.setdefault(msg.modality, {})[h.id] = h.label
         self.lists_in += 1
         self.peers_seen.add(msg.modality)
         self._remote.setdefault(msg.modality, deque()).append(_Remote(msg, self._stream_now()))
@@ -434,8 +484,11 @@ class MapperNode:
             elif isinstance(msg, w.Event):
                 u = lrn.feed_event(msg.t, msg.cls, msg.similarity, msg.pose)
             else:
-                cls = self.labels.setdefault(msg.label, len(self.labels))
+                cls = self.labels.get(msg.label, len(self.labels))
                 u = lrn.feed_event(msg.t, cls, 1.0, msg.pose)
+                self.labels.setdefault(msg.label, cls)  # only once the learner took it
+                if u.created is not None:
+                    self._rec_label[u.created] = msg.label
         except InputError as exc:
             self._reject(exc.reason, str(exc), keys.samples(self.cfg.mesh, self.cfg.modality))
             self._done_input(getattr(msg, "seq", None))
@@ -473,25 +526,32 @@ class MapperNode:
                 )
             )
         )
-        entries = [
-            w.HypothesisEntry(
-                id=h.id, seq_id=h.seq_id, activity=h.activity, sensors=h.sensors, pose=h.pose
-            )
-            for h in u.hypotheses
-        ]
-        self._pubs["activity"].put(
-            w.encode(
-                w.ActivityList(
-                    modality=m,
-                    zid=self.zid,
-                    seq=self.lists_out,
-                    t=u.t,
-                    receptors=u.receptors,
-                    continuity=u.continuity,
-                    hypotheses=entries,
+        entries = []
+        for h in u.hypotheses:
+            lm = self.landmark_of(h.id)
+            entries.append(
+                w.HypothesisEntry(
+                    id=h.id,
+                    seq_id=h.seq_id,
+                    activity=h.activity,
+                    sensors=h.sensors,
+                    pose=h.pose,
+                    label=self._rec_label.get(h.id),
+                    landmark=None if lm is None else lm[0],
+                    landmark_weight=None if lm is None else lm[1],
                 )
             )
+        lst = w.ActivityList(
+            modality=m,
+            zid=self.zid,
+            seq=self.lists_out,
+            t=u.t,
+            receptors=u.receptors,
+            continuity=u.continuity,
+            hypotheses=entries,
         )
+        self._pubs["activity"].put(w.encode(lst))
+        self.last_list = lst
         self.lists_out += 1
         for p in u.imagined:
             self._publish_prediction(p)
@@ -590,6 +650,10 @@ class MapperNode:
             counts=dict(lrn.stats()),
             samples=self.samples,
             labels=dict(self.labels),
+            remote_labels={
+                mod: {str(i): lab for i, lab in sorted(ids.items())}
+                for mod, ids in sorted(self.remote_labels.items())
+            },
         )
         return w.Snapshot(header=header, learner=lrn.to_bytes())
 
@@ -653,6 +717,10 @@ class MapperNode:
             restored=self.restored,
             queued=len(self._pending),
             stats=dict(self.learner.stats()),
+            t=None if self.last_list is None else self.last_list.t,
+            continuity=None if self.last_list is None else self.last_list.continuity,
+            top=[] if self.last_list is None else list(self.last_list.hypotheses),
+            labels=dict(self.labels),
         )
 
     def _answer(self, q: IncomingQuery, fn: Callable[[IncomingQuery], None]) -> None:
