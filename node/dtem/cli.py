@@ -24,6 +24,9 @@ COMMANDS: tuple[str, ...] = (
     "dtem.tools.store_cmd",
     "dtem.tools.schemas_cmd",
     "dtem.tools.evaluate",
+    "dtem.tools.landmark",
+    "dtem.tools.locate",
+    "dtem.tools.maps",
 )
 
 

@@ -1,0 +1,89 @@
+"""What the mesh tools (``landmark``, ``locate``, ``map``, ``dashboard``) share:
+a typed error, opening a transport from the shared Zenoh flags, and waiting for
+a queryable or a subscriber before talking to it (never a sleep)."""
+
+from __future__ import annotations
+
+import argparse
+import threading
+from typing import Any
+
+from dtem.core.errors import DtemError
+
+__all__ = ["ToolError", "add_mesh_args", "open_transport", "wait_subscriber"]
+
+
+class ToolError(DtemError):
+    """A tool cannot do what it was asked (no node, no storage, bad argument)."""
+
+
+def add_mesh_args(p: argparse.ArgumentParser, *, timeout: float = 5.0) -> None:
+    """``--mesh``, ``--timeout`` and the shared Zenoh flags."""
+    from dtem.mesh.session import add_zenoh_args
+
+    p.add_argument("--mesh", required=True, help="mesh name")
+    p.add_argument(
+        "--timeout",
+        type=float,
+        default=timeout,
+        metavar="S",
+        help=f"how long to wait for the mesh to answer (default {timeout:g})",
+    )
+    add_zenoh_args(p)
+
+
+def open_transport(args: argparse.Namespace) -> Any:
+    """A :class:`dtem.mesh.transport.ZenohTransport` on the flags in ``args``."""
+    from dtem.mesh import keys
+    from dtem.mesh.session import open_session, options_from_args
+    from dtem.mesh.transport import ZenohTransport
+
+    keys.check_name(args.mesh, "mesh")
+    return ZenohTransport(open_session(options_from_args(args)))
+
+
+def wait_subscriber(session: Any, key: str, timeout: float) -> Any:
+    """A publisher on ``key`` once a subscriber matches it, or None after ``timeout``
+    (the publisher is undeclared then)."""
+    import zenoh
+
+    pub: Any = session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+    found = threading.Event()
+
+    def on_status(st: Any) -> None:
+        if st.matching:
+            found.set()
+
+    listener: Any = pub.declare_matching_listener(on_status)
+    try:
+        ok = bool(getattr(pub.matching_status, "matching", False)) or found.wait(timeout)
+    finally:
+        listener.undeclare()
+    if not ok:
+        pub.undeclare()
+        return None
+    return pub
+
+
+def live_nodes(transport: Any, mesh: str, timeout: float) -> dict[str, set[str]]:
+    """Modality -> Zenoh ids of the live nodes of ``mesh`` (their liveliness tokens).
+
+    A session that has just opened learns the mesh's declarations a moment later:
+    this waits (up to ``timeout``) for the first token, then asks for all of them.
+    """
+    from dtem.mesh import keys
+
+    seen = threading.Event()
+    handle = transport.watch(keys.nodes_all(mesh), lambda key, alive: alive and seen.set())
+    try:
+        if not seen.wait(timeout):
+            return {}
+    finally:
+        handle.close()
+    session: Any = transport.session
+    out: dict[str, set[str]] = {}
+    for r in session.liveliness().get(keys.nodes_all(mesh), timeout=timeout):
+        if r.ok is not None:
+            parts = str(r.ok.key_expr).split("/")
+            out.setdefault(parts[3], set()).add(parts[4])
+    return out
