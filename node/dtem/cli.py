@@ -27,6 +27,7 @@ COMMANDS: tuple[str, ...] = (
     "dtem.tools.landmark",
     "dtem.tools.locate",
     "dtem.tools.maps",
+    "dtem.tools.dashboard",
 )
 
 
