@@ -28,6 +28,8 @@ COMMANDS: tuple[str, ...] = (
     "dtem.tools.locate",
     "dtem.tools.maps",
     "dtem.tools.dashboard",
+    "dtem.tools.sim",
+    "dtem.tools.experiments",
 )
 
 
