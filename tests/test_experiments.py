@@ -7,7 +7,6 @@ import json
 import signal
 
 import pytest
-
 from dtem.tools.experiments import EXPERIMENTS, e2_fusion
 from dtem.tools.experiments.common import InProcess, params_for
 
