@@ -16,7 +16,13 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from .errors import ParamsError
 
-__all__ = ["ClusteringParams", "ModalityParams", "Params", "PreprocessParams"]
+__all__ = [
+    "ClusteringParams",
+    "ModalityParams",
+    "Params",
+    "PreprocessParams",
+    "default_modalities",
+]
 
 
 class _Frozen(BaseModel):
@@ -63,10 +69,46 @@ class ModalityParams(_Frozen):
     clustering: ClusteringParams = ClusteringParams()
 
 
-class Params(_Frozen):
-    """All parameters of one learner. Defaults from ALGORITHM §2 and §3.2.
+def default_modalities() -> dict[str, ModalityParams]:
+    """Measured defaults for the shared logs' modalities (``docs/results.md``).
 
-    ``modalities`` overrides ``default_modality`` per modality name.
+    - ``laser``: the whole scan (the in-process default for laser logs);
+    - ``laser_left`` / ``laser_right``: the two halves (the mesh's default);
+    - ``sonar``: the 24-sonar ring (readings up to about 5 m).
+
+    All are range quantiles (rotation-invariant): sector means found a new
+    cluster on almost every scan and never recur on a revisit.
+    """
+    laser_clu = ClusteringParams(radius=0.07, eta_w=0.01, eta_n=0.001, hysteresis=0.1)
+    half_clu = laser_clu.model_copy(update={"radius": 0.057})  # 0.07·√(12/18)
+    return {
+        "laser": ModalityParams(
+            preprocess=PreprocessParams(kind="quantiles", bins=18, max_range=20.0, smooth=2),
+            clustering=laser_clu,
+        ),
+        "laser_left": ModalityParams(
+            preprocess=PreprocessParams(kind="quantiles", bins=12, max_range=20.0, smooth=2),
+            clustering=half_clu,
+        ),
+        "laser_right": ModalityParams(
+            preprocess=PreprocessParams(kind="quantiles", bins=12, max_range=20.0, smooth=2),
+            clustering=half_clu,
+        ),
+        "sonar": ModalityParams(
+            preprocess=PreprocessParams(kind="quantiles", bins=12, max_range=5.0, smooth=1),
+            clustering=ClusteringParams(radius=0.1, eta_w=0.01, eta_n=0.001, hysteresis=0.1),
+        ),
+    }
+
+
+class Params(_Frozen):
+    """All parameters of one learner. Defaults from ALGORITHM §2 and §3.2; the
+    per-modality defaults are measured on the shared logs (``docs/results.md``).
+
+    ``modalities`` overrides ``default_modality`` per modality name; its
+    default holds measured settings for ``laser``, ``laser_left``,
+    ``laser_right`` and ``sonar`` (:func:`default_modalities`). Passing
+    ``modalities`` replaces that whole mapping.
     """
 
     # receptor dynamics
@@ -106,7 +148,7 @@ class Params(_Frozen):
     )
     # per modality
     default_modality: ModalityParams = ModalityParams()
-    modalities: dict[str, ModalityParams] = Field(default_factory=dict)
+    modalities: dict[str, ModalityParams] = Field(default_factory=default_modalities)
 
     @model_validator(mode="after")
     def _check(self) -> Params:
