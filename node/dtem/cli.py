@@ -28,6 +28,7 @@ COMMANDS: tuple[str, ...] = (
     "dtem.tools.locate",
     "dtem.tools.maps",
     "dtem.tools.dashboard",
+    "dtem.tools.demo",
     "dtem.tools.sim",
     "dtem.tools.experiments",
 )
