@@ -545,7 +545,7 @@ def recording(
     (a memory sink when neither is given)."""
     import rerun as rr
 
-    rec = rr.RecordingStream(f"dtem/{mesh}", recording_id=f"dtem-{mesh}-{int(time.time())}")
+    rec = rr.RecordingStream(f"dtem-{mesh}", recording_id=f"dtem-{mesh}-{int(time.time())}")
     sinks: list[Any] = []
     if save is not None:
         sinks.append(rr.FileSink(str(save)))
