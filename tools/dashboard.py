@@ -66,19 +66,24 @@ def blueprint(modalities: list[str]) -> Any:
         + [f"/{m}/continuity" for m in modalities],
         name="activity & continuity",
     )
-    counts = rrb.TimeSeriesView(origin="/", contents="/*/counts/**", name="counts")
-    left: Any = rrb.Tabs(*graphs) if graphs else rrb.GraphView(origin="/", name="maps")
+    counts = rrb.TimeSeriesView(
+        origin="/", contents=[f"/{m}/counts/**" for m in modalities], name="counts"
+    )
+    maps: Any = rrb.Tabs(*graphs) if graphs else rrb.GraphView(origin="/", name="maps")
     return rrb.Blueprint(
         rrb.Horizontal(
-            left,
+            rrb.Vertical(
+                maps,
+                rrb.TextLogView(origin="/log", name="landmarks & predictions"),
+                row_shares=[3, 1],
+            ),
             rrb.Vertical(
                 rrb.Spatial2DView(origin="/trajectory", name="trajectory"),
                 series,
                 counts,
                 row_shares=[2, 1, 1],
             ),
-            rrb.TextLogView(origin="/log", name="landmarks & predictions"),
-            column_shares=[2, 2, 1],
+            column_shares=[1, 1],
         ),
         collapse_panels=True,
     )
@@ -133,7 +138,7 @@ class Dashboard:
         self.landmarks = 0
         self.texts = 0
         self.lists = 0
-        self._bp_mods: list[str] = sorted(modalities or [])
+        self._bp_mods: list[str] = list(modalities or [])  # the caller's order
         self._q: queue.SimpleQueue[Any] = queue.SimpleQueue()
         self._sub: Any = None
         self._stop = threading.Event()
@@ -218,7 +223,7 @@ class Dashboard:
         if st is None:
             st = self.mods[m] = _ModState(MODS_COLOURS[len(self.mods) % len(MODS_COLOURS)])
             if m not in self._bp_mods and self._thread is not None:
-                self._bp_mods = sorted({*self._bp_mods, m})
+                self._bp_mods = [*self._bp_mods, m]
                 self.rec.send_blueprint(blueprint(self._bp_mods))
         return st
 
@@ -552,7 +557,7 @@ def recording(
     if grpc_url is not None:
         sinks.append(rr.GrpcSink(grpc_url))
     if sinks:
-        rec.set_sinks(*sinks, default_blueprint=blueprint(sorted(modalities or [])))
+        rec.set_sinks(*sinks, default_blueprint=blueprint(list(modalities or [])))
     else:
         rec.memory_recording()
     return rec
