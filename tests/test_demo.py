@@ -97,3 +97,19 @@ def test_demo_table_and_ctrl_c_leave_nothing_behind(tmp_path):
     _, err = p.communicate(timeout=60)
     assert p.returncode == 130, (seen + err).decode(errors="replace")[-3000:]
     assert not _left_behind(mesh)
+
+
+def test_readme_starts_with_the_demo_and_its_table_names_real_commands():
+    import re
+
+    from dtem.cli import COMMANDS, build_parser
+
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
+    block = text.split("```bash\n", 1)[1].split("```", 1)[0].splitlines()
+    assert block == [
+        "pip install -e . && dtem demo",
+        "pip install -e '.[test]' && python -m pytest",
+    ]
+    sub = next(a for a in build_parser()._actions if a.dest == "command")
+    named = set(re.findall(r"^\| `dtem (\w+)", text, flags=re.M))
+    assert named == set(sub.choices), (named ^ set(sub.choices), COMMANDS)
