@@ -95,3 +95,18 @@ def test_dashboard_records_a_live_mesh(mesh, freiburg_scans, params_file, tmp_pa
     assert any("bad message" in str(x) for x in texts)
     assert all(not st.rejected for st in status.values()), "the nodes saw the dashboard"
     assert RrdReader(save).blueprints(), "no default blueprint in the recording"
+
+
+def test_served_viewer_listens_on_loopback_only_and_ends():
+    import psutil
+    from dtem.tools.dashboard import start_viewer
+
+    proc, url, page = start_viewer(web=True)
+    try:
+        assert url.startswith("rerun+http://127.0.0.1:") and page.startswith("http://127.0.0.1:")
+        listening = [c for c in psutil.Process(proc.pid).net_connections() if c.status == "LISTEN"]
+        assert len(listening) >= 2 and {c.laddr.ip for c in listening} == {"127.0.0.1"}
+    finally:
+        proc.terminate()
+        proc.wait(20)
+    assert not psutil.pid_exists(proc.pid) or psutil.Process(proc.pid).status() == "zombie"

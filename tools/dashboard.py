@@ -518,11 +518,30 @@ def _wait_port(port: int, proc: subprocess.Popen[bytes], timeout: float) -> None
     raise ToolError(f"the Rerun viewer did not listen on 127.0.0.1:{port} in {timeout:g} s")
 
 
+def rerun_binary() -> str:
+    """The ``rerun`` executable the SDK ships. Run directly, not through ``python -m
+    rerun``, whose wrapper process would leave the viewer running when ended."""
+    import os
+
+    from dtem.tools.meshtool import ToolError
+
+    if os.environ.get("RERUN_CLI_PATH"):
+        return os.environ["RERUN_CLI_PATH"]
+    try:
+        import rerun_cli
+    except ImportError:
+        raise ToolError("the Rerun viewer is not installed (pip install rerun-sdk)") from None
+    exe = Path(rerun_cli.__file__).parent / ("rerun.exe" if sys.platform == "win32" else "rerun")
+    if not exe.is_file():
+        raise ToolError(f"the Rerun viewer is missing: {exe}")
+    return str(exe)
+
+
 def start_viewer(*, web: bool) -> tuple[subprocess.Popen[bytes], str, str | None]:
     """Start ``rerun`` bound to 127.0.0.1: the web viewer (``web``) or the native one.
     Returns the process, the gRPC URL to stream to and the web viewer's URL."""
     grpc = _free_port()
-    cmd = [sys.executable, "-m", "rerun", "--bind", "127.0.0.1", "--port", str(grpc)]
+    cmd = [rerun_binary(), "--bind", "127.0.0.1", "--port", str(grpc)]
     http = None
     if web:
         http = _free_port()

@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import os
 import subprocess
-import sys
 from pathlib import Path
 
 
@@ -33,7 +32,7 @@ def last_time(rrd: Path) -> float:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from dtem.tools.dashboard import _free_port, _wait_port
+    from dtem.tools.dashboard import _free_port, _wait_port, rerun_binary
     from rerun.experimental import ViewerClient
 
     p = argparse.ArgumentParser(prog="dashboard_shot", description=__doc__)
@@ -45,7 +44,7 @@ def main(argv: list[str] | None = None) -> int:
     env = dict(os.environ)
     env.setdefault("WGPU_BACKEND", "vulkan")
     viewer = subprocess.Popen(
-        [sys.executable, "-m", "rerun", "--headless", "--bind", "127.0.0.1", "--port", str(port),
+        [rerun_binary(), "--headless", "--bind", "127.0.0.1", "--port", str(port),
          "--window-size", args.size, "--hide-welcome-screen"],
         env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
     )  # fmt: skip
