@@ -47,8 +47,9 @@ def test_delta_converges_and_sigma_floors(cls: type) -> None:
     assert len(trained) >= 5
     for e in trained:
         assert e["delta"] == pytest.approx(2.15, abs=0.01)
-        # σ follows the residual |Δt - δ| down to its floor p_max·δ
-        assert p.p_max * e["delta"] <= e["sigma"] < 1.1 * p.p_max * e["delta"]
+        # σ follows the residual |Δt - δ| down to its floor p_max·δ, from σ_0·δ
+        # (20 times the floor) as the learning rate decays with use
+        assert p.p_max * e["delta"] <= e["sigma"] < 1.15 * p.p_max * e["delta"]
 
 
 @pytest.mark.parametrize("cls", LEARNERS)
@@ -61,7 +62,7 @@ def test_sigma_floors_at_p_max_delta_on_exact_replay(cls: type) -> None:
     for e in trained:
         assert e["delta"] == pytest.approx(2.0, abs=1e-9)
         assert e["sigma"] >= p.p_max * e["delta"]
-        assert e["sigma"] == pytest.approx(p.p_max * e["delta"], rel=0.02)
+        assert e["sigma"] == pytest.approx(p.p_max * e["delta"], rel=0.1)
 
 
 @pytest.mark.parametrize("cls", LEARNERS)

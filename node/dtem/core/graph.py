@@ -93,7 +93,8 @@ NGF = 4
     P_CXD,
     P_DIM,
     P_MARGIN,
-) = range(18)
+    P_MAXDELAY,
+) = range(19)
 # int params
 (
     PI_M,
@@ -135,6 +136,8 @@ def _create_edge(rf, ri, ef, ei, gs, pf, a, b, omega):
     if a == b or ri[RI_MOD, b] >= 0:
         return -1
     delta = rf[RF_T, b] - rf[RF_T, a]
+    if abs(delta) > pf[P_MAXDELAY]:
+        return -1  # no edge across a pause
     e = ri[RI_FIRST_OUT, a]
     while e >= 0:
         if ei[EI_DST, e] == b and abs(ef[EF_DELTA, e] - delta) < ef[EF_SIGMA, e]:
@@ -412,8 +415,10 @@ def _event(rf, ri, ef, ei, cls_tab, gs, gf, pf, pi, xmax, t, k, s, pose, has_pos
         gf[GF_H] = gf[GF_H] / 2.0
         if a0 >= 0 and o0 >= 0 and rf[RF_ALPHA, a0] > a_high and rf[RF_ALPHA, o0] > a_high:
             _create_edge(rf, ri, ef, ei, gs, pf, o0, a0, rf[RF_ALPHA, a0])
-    # 5. acquisition
+    # 5. acquisition; a pause longer than max_delay ends the run
     created = -1
+    if gs[G_L] >= 0 and t - rf[RF_T, gs[G_L]] > pf[P_MAXDELAY]:
+        gs[G_L] = -1
     if s > a_high:
         if a0 >= 0 and rf[RF_ALPHA, a0] >= a_high:
             if gs[G_L] >= 0:
@@ -586,6 +591,7 @@ class GraphStore:
                 p.c_xd,
                 p.d_im,
                 p.anticipation_margin,
+                p.max_delay,
             ],
             dtype=np.float64,
         )

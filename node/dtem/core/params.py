@@ -120,7 +120,10 @@ class Params(_Frozen):
     # delay edges
     omega_0: float = Field(0.7, gt=0.0, le=1.0, description="initial edge weight")
     lambda_0: float = Field(0.5, gt=0.0, le=1.0, description="initial learning rate")
-    sigma_0: float = Field(0.1, gt=0.0, description="initial tolerance, fraction of δ")
+    sigma_0: float = Field(1.0, gt=0.0, description="initial tolerance, fraction of δ")
+    max_delay: float = Field(
+        60.0, gt=0.0, description="no edge spans more seconds than this (reconstructed)"
+    )
     sigma_min: float = Field(
         0.05, gt=0.0, description="absolute tolerance floor in seconds (reconstructed)"
     )

@@ -148,6 +148,8 @@ class _Graph:
         if a is b or b.mod >= 0:
             return None
         delta = b.t - a.t
+        if abs(delta) > p.max_delay:
+            return None  # (reconstructed) no edge across a pause
         for e in a.outs:
             if e.dst is b and abs(e.delta - delta) < e.sigma:
                 return e
@@ -254,8 +256,10 @@ class _Graph:
                 and o0.alpha > p.alpha_high
             ):
                 self.create_edge(o0, a0, omega=a0.alpha)
-        # 5. acquisition
+        # 5. acquisition; (reconstructed) a pause longer than max_delay ends the run
         created: _Receptor | None = None
+        if self.L is not None and t - self.L.t > p.max_delay:
+            self.L = None
         if s > p.alpha_high:
             recognised = a0 is not None and a0.alpha >= p.alpha_high
             if recognised:
