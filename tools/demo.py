@@ -1,15 +1,16 @@
 """``dtem demo``: the main job end to end, on one machine, in one command.
 
 What it starts, all real Zenoh processes on loopback (multicast scouting off,
-free ports): the embedded store (``dtem store``), a mapper node for each half
-of a real laser log (``laser_left``, ``laser_right``) and a landmark node
-(``landmarks``). This process is the hub they connect to: it feeds the log
-lock-step as fast as the nodes take it (a progress bar on stderr), gives the
-landmark node scripted landmarks — a label each time the robot comes within
-1 m of one of four fixed places (chosen far apart on the log's path; poses are
-used only to script these inputs) — records everything with the dashboard
-into a Rerun recording, then scores place recognition against the two
-baselines (``dtem eval``) and prints a table.
+free ports): the embedded store (``dtem store``), two mapper nodes for two
+modalities derived from a real laser log (``laser``, the whole scan, and
+``laser_right``, its right half) and a landmark node (``landmarks``). This
+process is the hub they connect to: it feeds the log lock-step as fast as
+the nodes take it (a progress bar on stderr), gives the landmark node
+scripted landmarks — a label each time the robot comes within 1 m of one of
+four fixed places (chosen far apart on the log's path; poses are used only
+to script these inputs) — records everything with the dashboard into a
+Rerun recording, then scores place recognition against the two baselines
+(``dtem eval``) and prints a table.
 
 Everything it started is ended by PID when it finishes, fails or is
 interrupted. The log: ``--log``, else ``../shared/data/carmen/freiburg-079-
@@ -41,7 +42,9 @@ from dtem.tools.meshtool import ToolError
 
 __all__ = ["choose_places", "default_log", "register", "run_demo"]
 
-LASERS = ("laser_left", "laser_right")
+# the whole scan (the modality that recognises places best, docs/results.md)
+# and its right half: two modalities derived from one laser, fused
+LASERS = ("laser", "laser_right")
 LANDMARKS = "landmarks"
 SHIPPED = "aces-corrected.log.gz"
 SHARED = Path("..") / "shared" / "data" / "carmen" / "freiburg-079-corrected.log.gz"
