@@ -6,7 +6,8 @@ nodes compute exactly :func:`dtem.core.fusion.run_fused`). The ``replay``
 command wires :func:`add_publish_args` and :func:`run_publish` into its
 ``--publish`` mode.
 
-Modality specs (``--modalities``): ``laser`` (the whole scan), ``laser_right``
+Modality specs (``--modalities``): ``laser`` or ``sonar`` (the whole scan or
+ring), ``laser_right``
 (the first half of the beams, bearings −90°…0°), ``laser_left`` (the second
 half), or ``NAME=START:STOP`` for a beam range. The default is
 ``laser_left,laser_right``.
@@ -57,13 +58,13 @@ def splitter(spec: str) -> tuple[str, Callable[[np.ndarray], np.ndarray]]:
         if not colon:
             raise SplitError(f"modality {spec!r}: expected NAME=START:STOP")
         return name, lambda r: r[lo:hi]
-    if name == "laser":
-        return name, lambda r: r
+    if name in ("laser", "sonar"):
+        return name, lambda r: r  # the whole scan / the whole sonar ring
     if name == "laser_right":
         return name, lambda r: r[: r.size // 2]
     if name == "laser_left":
         return name, lambda r: r[r.size // 2 :]
-    raise SplitError(f"modality {spec!r}: laser, laser_left, laser_right or NAME=START:STOP")
+    raise SplitError(f"modality {spec!r}: laser, sonar, laser_left, laser_right or NAME=START:STOP")
 
 
 def split_scans(
