@@ -1,20 +1,46 @@
 """Per-modality preprocessing: raw sample → the vector that is clustered.
 
 Shared by the numba learner and the reference, so both cluster the very same
-vectors. Pure numpy; the only state is the smoothing window.
+vectors. Pure numpy and one numba kernel; the only state is the smoothing
+window.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import NDArray
 
+from ._jit import kernel
 from .errors import InvalidSampleError
 from .params import PreprocessParams
 
 __all__ = ["Preprocessor", "check_sample"]
 
 F64 = NDArray[np.float64]
+
+
+@kernel
+def _quantiles(x: F64, max_range: float, levels: F64, out: F64) -> None:
+    """``np.quantile(np.clip(x, 0, max_range), levels) / max_range``, the same
+    floats as numpy's default ("linear") method, without its Python overhead."""
+    v = np.sort(np.minimum(np.maximum(x, 0.0), max_range))
+    n = v.size
+    for i in range(levels.size):
+        q = levels[i]
+        virtual = (n - 1) * q  # numpy's "linear" method
+        lo = math.floor(virtual)
+        gamma = virtual - lo
+        a = v[min(max(int(lo), 0), n - 1)]
+        b = v[min(max(int(lo) + 1, 0), n - 1)]
+        diff = b - a
+        res = a + diff * gamma
+        if gamma >= 0.5:
+            res = b - diff * (1.0 - gamma)
+        out[i] = res / max_range
+
+
 
 
 def check_sample(x: object, dim: int | None) -> F64:
@@ -45,6 +71,7 @@ class Preprocessor:
     def __init__(self, params: PreprocessParams) -> None:
         self.params = params
         self._window: list[F64] = []
+        self._levels = np.linspace(0.0, 1.0, params.bins)
 
     def out_dim(self, in_dim: int) -> int:
         return in_dim if self.params.kind == "none" else self.params.bins
@@ -61,8 +88,9 @@ class Preprocessor:
             if sums is None:
                 raise InvalidSampleError(f"sample has {r.size} values, fewer than {p.bins} sectors")
             return np.asarray(sums / np.diff(edges) / p.max_range, dtype=np.float64)
-        q = np.quantile(r, np.linspace(0.0, 1.0, p.bins))
-        return np.asarray(q / p.max_range, dtype=np.float64)
+        out = np.empty(p.bins, dtype=np.float64)
+        _quantiles(x, p.max_range, self._levels, out)
+        return out
 
     def push(self, v: F64) -> F64:
         """Add ``v`` to the smoothing window and return the smoothed vector."""
@@ -71,7 +99,12 @@ class Preprocessor:
         self._window.append(v)
         if len(self._window) > self.params.smooth:
             self._window.pop(0)
-        return np.asarray(np.mean(self._window, axis=0), dtype=np.float64)
+        # np.mean(window, axis=0) without its overhead: rows added in order,
+        # then divided, which gives numpy's floats
+        acc = self._window[0].copy()
+        for w in self._window[1:]:
+            acc += w
+        return acc / len(self._window)
 
     # snapshot support
     def state(self) -> list[F64]:
