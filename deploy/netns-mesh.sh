@@ -181,7 +181,7 @@ procs_up() {
         --config "$cfg/robot.json5"
     say "mesh '$MESH' up; feeding $LIMIT scans of $(basename "$LOG"). Try:"
     say "  $0 status${PREFIX:+ --prefix $PREFIX}"
-    say "  $0 exec $NS_LAPTOP dtem map ls --mesh $MESH --config $cfg/dashboard.json5"
+    say "  $0 exec laptop dtem map ls --mesh $MESH --config $cfg/dashboard.json5"
 }
 
 procs_down() {
