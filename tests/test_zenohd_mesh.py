@@ -10,6 +10,7 @@ process output; the 10 s partition is the one deliberate hold."""
 
 from __future__ import annotations
 
+import shutil
 import signal
 import time
 import uuid
@@ -215,12 +216,16 @@ def test_maps_in_rocksdb_survive_router_restart_and_nodes_reconnect(site, replay
     st0 = {m: site.status(m) for m in mods}
     assert all(st.stats["cross_edges"] > 0 for st in st0.values()), st0
 
-    # zenohd killed: the probe sees the nodes go; zenohd restarted on the same
-    # RocksDB: the nodes come back by themselves
+    # zenohd killed: the probe sees the nodes go; zenohd restarted on the
+    # RocksDB it had: the nodes come back by themselves
     since = site.probe.mark()
     z.stop(signal.SIGKILL)
     for m in mods:
         site.wait_alive(m, since=since, alive=False, timeout=30)
+    # restart it on a copy of the database, as a restore from a file backup would
+    backup = tmp_path / "rocksdb-backup"
+    shutil.copytree(site.rocksdb, backup)
+    site.rocksdb = backup
     since = site.probe.mark()
     t_restart = time.monotonic()
     site.start_zenohd()
