@@ -104,3 +104,17 @@ def test_no_storage_starts_a_new_map():
     n.start()
     assert not n.restored
     n.stop()
+
+
+def test_final_snapshot_is_confirmed_by_either_storage():
+    import msgpack
+
+    node = MapperNode(MemoryBus().transport(), NodeConfig(mesh="m", modality="a"))
+    snap = node.snapshot()
+    created = snap.header.created
+    # dtem store answers ?meta with a small map
+    assert node._confirms(msgpack.packb({"key": "k", "version": 3, "created": created}), created)
+    assert not node._confirms(msgpack.packb({"created": created + 1.0}), created)
+    # zenohd's storage manager ignores ?meta and returns the snapshot itself
+    assert node._confirms(w.encode(snap), created)
+    assert not node._confirms(b"\x00garbage", created)

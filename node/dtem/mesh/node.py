@@ -674,16 +674,28 @@ class MapperNode:
             for r in self.tp.get(f"{self._key_maps}?meta=1", timeout=1.0):
                 if not r.ok:
                     continue
-                try:
-                    meta = msgpack.unpackb(r.payload)
-                except Exception:
-                    continue
-                if isinstance(meta, dict) and meta.get("created") == snap.header.created:
-                    log.info("final snapshot stored (version %s)", meta.get("version"))
+                if self._confirms(r.payload, snap.header.created):
+                    log.info("final snapshot stored")
                     return
             if not self._pubs["maps"].matching:
                 break
         log.warning("final snapshot of %s not confirmed by a storage", self._key_maps)
+
+    @staticmethod
+    def _confirms(payload: bytes, created: float) -> bool:
+        """Whether a storage's reply holds the snapshot made at ``created``:
+        ``dtem store`` answers ``?meta`` with a small map; zenohd's storage
+        manager ignores the parameter and returns the snapshot itself."""
+        try:
+            meta = msgpack.unpackb(payload)
+        except Exception:
+            return False
+        if isinstance(meta, dict) and "created" in meta and "header" not in meta:
+            return bool(meta.get("created") == created)
+        try:
+            return w.decode(payload, (w.Snapshot,), max_size=None).header.created == created
+        except InputError:
+            return False
 
     def status(self) -> w.Status:
         rate_s = rate_e = 0.0
