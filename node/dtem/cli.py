@@ -20,6 +20,7 @@ from dtem.core.errors import DtemError
 
 COMMANDS: tuple[str, ...] = (
     "dtem.tools.replay",
+    "dtem.tools.params_cmd",
     "dtem.tools.node_cmd",
     "dtem.tools.store_cmd",
     "dtem.tools.schemas_cmd",

@@ -12,7 +12,7 @@ import json
 from pathlib import Path
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from .errors import ParamsError
 
@@ -175,5 +175,11 @@ class Params(_Frozen):
         try:
             text = Path(path).read_text(encoding="utf-8")
             return cls.model_validate(json.loads(text))
+        except ValidationError as exc:
+            why = "; ".join(
+                f"{'.'.join(str(p) for p in e['loc']) or 'params'}: {e['msg']}"
+                for e in exc.errors()
+            )
+            raise ParamsError(f"{path}: {why}") from exc
         except (OSError, ValueError) as exc:
             raise ParamsError(f"{path}: {exc}") from exc
