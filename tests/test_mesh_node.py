@@ -118,3 +118,30 @@ def test_final_snapshot_is_confirmed_by_either_storage():
     # zenohd's storage manager ignores ?meta and returns the snapshot itself
     assert node._confirms(w.encode(snap), created)
     assert not node._confirms(b"\x00garbage", created)
+
+
+def test_batched_windowed_feed_equals_the_learner_and_bad_rows_are_rejected():
+    bus = MemoryBus()
+    cfg = NodeConfig(mesh="t", modality="a", snapshot_every=None, restore=False)
+    node = MapperNode(bus.transport(), cfg, params=P)
+    node.start()
+    f = Feeder(bus.transport(), "t", ["a"], sync=False, window=64, batch=16)
+    assert f.batch == 16
+    f.wait_ready(timeout=10)
+    steps = [(t, {"a": s["a"]}, pose) for t, s, pose in _stream(200)]
+    f.feed(steps)
+    tp = bus.transport()
+    key = keys.samples("t", "a")
+    x = np.ones((3, 45), np.float32)
+    nan = x.copy()
+    nan[1, 2] = np.nan
+    tp.put(key, w.encode(w.Samples.model_construct(t=np.array([100.0, 101, 102]), x=nan)))
+    tp.put(key, w.encode(w.Samples(t=np.array([1.0, 2, 3]), x=x)))  # every row too old
+    f.close()
+    node.stop()
+    ref = Learner(P, modality="a")
+    for t, s, pose in steps:
+        ref.feed_sample(t, s["a"], pose)
+    assert node.learner.to_bytes() == ref.to_bytes()
+    assert node.samples == len(steps)
+    assert node.rejected == {"invalid_sample": 1, "time_backwards": 3}

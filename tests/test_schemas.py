@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from dtem import schemas as w
+from dtem.core.errors import InvalidSampleError
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -138,3 +139,19 @@ def test_activity_list_naming_an_unknown_receptor():
     with pytest.raises(w.UnknownReceptorError) as info:
         w.decode(raw, (w.ActivityList,))
     assert info.value.reason == "unknown_receptor"
+
+
+def test_samples_batch_round_trip_and_rejections():
+    x = np.arange(6 * 4, dtype=np.float32).reshape(6, 4)
+    b = w.Samples(t=np.arange(6.0), x=x, pose=np.zeros((6, 3)), seq=7)
+    back = w.decode(w.encode(b), (w.Samples,))
+    np.testing.assert_array_equal(back.x, x)
+    assert back.seq == 7 and back.t.tolist() == list(range(6))
+    bad = x.copy()
+    bad[2, 1] = np.inf
+    with pytest.raises(InvalidSampleError):
+        w.decode(w.encode(w.Samples.model_construct(t=np.arange(6.0), x=bad)), (w.Samples,))
+    with pytest.raises(InvalidSampleError):
+        w.decode(w.encode(w.Samples.model_construct(t=np.arange(5.0), x=x)), (w.Samples,))
+    with pytest.raises(w.MessageError):
+        w.decode(w.encode(w.Samples.model_construct(t=np.arange(6), x=x)), (w.Samples,))

@@ -53,6 +53,7 @@ from pydantic import (
 from dtem.core.errors import InputError, InvalidRemoteError, InvalidSampleError
 
 __all__ = [
+    "MAX_BATCH",
     "MAX_LABEL_BYTES",
     "MAX_PAYLOAD",
     "MESSAGE_TYPES",
@@ -70,6 +71,7 @@ __all__ = [
     "Prediction",
     "Progress",
     "Sample",
+    "Samples",
     "SchemaVersionError",
     "Snapshot",
     "SnapshotHeader",
@@ -278,6 +280,54 @@ class Sample(Message):
         return self
 
 
+MAX_BATCH = 4096
+"""Most samples one :class:`Samples` message may carry."""
+
+
+class Samples(Message):
+    """Consecutive samples of one stream in one message (``dtem/<m>/<mod>/samples``).
+
+    Row ``i`` is the sample ``Sample(t=t[i], x=x[i], pose=pose[i], seq=seq + i)``.
+    A feeder that publishes as fast as the mesh takes samples batches them, so
+    the per-message costs (Zenoh, the hand-over to the learner thread,
+    decoding) are paid once per batch. A node checks the rows one by one like
+    single samples (time order); a batch holding a NaN, inf or a row of the
+    wrong shape is rejected whole. Lock-step feeding (``sync``) sends single
+    :class:`Sample` messages.
+    """
+
+    TYPE: ClassVar[str] = "samples"
+    type: Literal["samples"] = "samples"
+    t: NDArray = Field(description="the samples' times (seconds), 1-D float, n entries")
+    x: NDArray = Field(description="the raw samples, 2-D: n rows of the same length")
+    pose: NDArray | None = Field(
+        default=None, description="ground-truth (x, y, θ) of each row, shape (n, 3)"
+    )
+    seq: int | None = Field(
+        default=None, ge=0, description="index of the first row in its stream; row i is seq + i"
+    )
+
+    @model_validator(mode="after")
+    def _rows(self) -> Samples:
+        t, x, pose = self.t, self.x, self.pose
+        if t.ndim != 1 or t.dtype.kind != "f" or not 1 <= t.size <= MAX_BATCH:
+            raise ValueError(f"t must be 1-D float with 1..{MAX_BATCH} entries, got {t.shape}")
+        if not bool(np.isfinite(t).all()):
+            raise ValueError("t holds NaN or inf")
+        n = t.size
+        if x.ndim != 2 or x.shape[0] != n or x.shape[1] == 0:
+            raise InvalidSampleError(f"batch x must be ({n}, d) with d > 0, got {x.shape}")
+        if x.dtype.kind not in "fiub":
+            raise InvalidSampleError(f"sample dtype {x.dtype} is not numeric")
+        if x.dtype.kind == "f" and not bool(np.isfinite(x).all()):
+            raise InvalidSampleError(f"batch at t={float(t[0])} holds NaN or inf")
+        if pose is not None and (
+            pose.shape != (n, 3) or pose.dtype.kind != "f" or not bool(np.isfinite(pose).all())
+        ):
+            raise ValueError(f"pose must be ({n}, 3) finite floats, got {pose.shape}")
+        return self
+
+
 class Event(Message):
     """An event (cluster transition). Into a node on its samples key (pre-computed
     events: ``t, cls, similarity``), and out of it on ``dtem/<m>/<mod>/events``."""
@@ -469,6 +519,7 @@ MESSAGE_TYPES: dict[str, type[Message]] = {
     m.TYPE: m
     for m in (
         Sample,
+        Samples,
         Event,
         Landmark,
         ActivityList,

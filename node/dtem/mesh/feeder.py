@@ -10,7 +10,11 @@ A :class:`Feeder` publishes ``(t, {modality: sample}, pose)`` steps to
   has processed the step. The nodes then compute exactly
   :func:`dtem.core.fusion.run_fused` (with ``--clock source``).
 - **windowed** (``sync=False``): at most ``window`` samples per node in flight;
-  fusion then follows arrival order, as with live sensors.
+  fusion then follows arrival order, as with live sensors. Without ``rate``
+  the samples go out in :class:`~dtem.schemas.Samples` batches of up to
+  ``batch`` (one Zenoh message, one hand-over to the learner thread and one
+  decoding per batch instead of per sample); a batch is sent when full and
+  whenever the feeder is about to wait.
 
 ``rate`` paces the steps at that multiple of the stream's own time (``None``:
 as fast as the mesh takes them).
@@ -53,6 +57,7 @@ class Feeder:
         window: int = 4096,
         rate: float | None = None,
         timeout: float = 30.0,
+        batch: int = 256,
     ) -> None:
         if not modalities:
             raise FeedError("no modalities to feed")
@@ -63,6 +68,11 @@ class Feeder:
         self.window = max(1, window)
         self.rate = rate
         self.timeout = timeout
+        # batching only where nothing waits on single samples: lock-step needs each
+        # step processed before the next, a paced (live) stream wants it sent now
+        live = sync or rate is not None
+        self.batch = 1 if live else max(1, min(batch, w.MAX_BATCH, self.window))
+        self._buf: dict[str, list[tuple[float, np.ndarray[Any, Any], Pose | None, int]]] = {}
         self._pubs: dict[str, Publisher] = {
             m: transport.publisher(keys.samples(mesh, m)) for m in self.modalities
         }
@@ -101,6 +111,7 @@ class Feeder:
                 return
 
     def _wait(self, ok: Any, what: str, timeout: float | None = None) -> None:
+        self.flush()
         deadline = time.monotonic() + (self.timeout if timeout is None else timeout)
         self._drain_queue()
         while not ok():
@@ -162,8 +173,11 @@ class Feeder:
                 continue
             seq = self._seq[m]
             self._seq[m] = seq + 1
-            msg = w.Sample(t=t, x=x, pose=pose, seq=seq, sync=sync)
-            self._pubs[m].put(w.encode(msg))
+            if self.batch > 1:
+                self._add(m, t, x, pose, seq)
+            else:
+                msg = w.Sample(t=t, x=x, pose=pose, seq=seq, sync=sync)
+                self._pubs[m].put(w.encode(msg))
             sent.append((m, seq))
             self.published += 1
         self.steps += 1
@@ -173,6 +187,40 @@ class Feeder:
             for m, seq in sent:
                 if seq - self.window >= 0 and not self._done(m, seq - self.window):
                     self._wait(lambda m=m, s=seq - self.window: self._done(m, s), f"{m} window")
+
+    def _add(self, m: str, t: float, x: np.ndarray[Any, Any], pose: Pose | None, seq: int) -> None:
+        buf = self._buf.setdefault(m, [])
+        if buf:
+            x0, p0 = buf[0][1], buf[0][2]
+            # a batch holds rows of one shape and dtype, all with or all without a pose
+            if x.shape != x0.shape or x.dtype != x0.dtype or (pose is None) != (p0 is None):
+                self._flush(m)
+                buf = self._buf.setdefault(m, [])
+        buf.append((t, x, pose, seq))
+        if len(buf) >= self.batch:
+            self._flush(m)
+
+    def _flush(self, m: str) -> None:
+        buf = self._buf.pop(m, None)
+        if not buf:
+            return
+        if len(buf) == 1:
+            t, x, pose, seq = buf[0]
+            self._pubs[m].put(w.encode(w.Sample(t=t, x=x, pose=pose, seq=seq)))
+            return
+        poses = None if buf[0][2] is None else np.array([r[2] for r in buf], dtype=np.float64)
+        msg = w.Samples(
+            t=np.array([r[0] for r in buf], dtype=np.float64),
+            x=np.stack([np.asarray(r[1]) for r in buf]),
+            pose=poses,
+            seq=buf[0][3],
+        )
+        self._pubs[m].put(w.encode(msg))
+
+    def flush(self) -> None:
+        """Send the samples batched so far."""
+        for m in list(self._buf):
+            self._flush(m)
 
     def feed(
         self,
@@ -197,6 +245,7 @@ class Feeder:
         self._wait(lambda: all(self._done(m, s) for m, s in last.items()), "the nodes", timeout)
 
     def close(self) -> None:
+        self.flush()
         if self._sub is not None:
             self._sub.close()
             self._sub = None

@@ -110,8 +110,21 @@ class _Kind(enum.IntEnum):
     STOP = 5
 
 
-_Input = w.Sample | w.Event | w.Landmark
-_INPUT_TYPES: tuple[type[_Input], ...] = (w.Sample, w.Event, w.Landmark)
+@dataclass(frozen=True, slots=True)
+class _Row:
+    """One row of a :class:`~dtem.schemas.Samples` batch, learned like a Sample
+    (the batch was validated whole: no pydantic model per row)."""
+
+    t: float
+    x: Any
+    pose: Pose | None
+    seq: int | None
+    sync: None = None
+
+
+_Input = w.Sample | w.Samples | w.Event | w.Landmark
+_INPUT_TYPES: tuple[type[_Input], ...] = (w.Sample, w.Samples, w.Event, w.Landmark)
+_Pending = w.Sample | _Row | w.Event | w.Landmark
 
 
 @dataclass
@@ -174,7 +187,7 @@ class MapperNode:
         self.last_t: float | None = None  # last processed input time
         self._last_mono = time.monotonic()
         self._seq: int | None = None
-        self._pending: deque[tuple[w.Sample | w.Event | w.Landmark, float]] = deque()
+        self._pending: deque[tuple[_Pending, float]] = deque()
         self._remote: dict[str, deque[_Remote]] = {}
         self._recv: dict[str, tuple[str, int]] = {}  # modality -> (zid, lists received)
         self._synced: set[str] = set()  # modalities the last lock-step input named
@@ -376,15 +389,28 @@ class MapperNode:
             self._reject(exc.reason, str(exc), s.key)
             self._done_input(None)
             return
+        now = time.monotonic()
+        if not isinstance(msg, w.Samples):
+            self._queue_input(msg, now, s.key)
+            return
+        ts = msg.t.tolist()
+        poses: list[Any] = [None] * len(ts) if msg.pose is None else msg.pose.tolist()
+        s0 = msg.seq
+        for i, (t, p) in enumerate(zip(ts, poses, strict=True)):
+            pose = None if p is None else (p[0], p[1], p[2])
+            row = _Row(t, msg.x[i], pose, None if s0 is None else s0 + i)
+            self._queue_input(row, now, s.key)
+
+    def _queue_input(self, msg: _Pending, now: float, key: str) -> None:
         # against the newest input that may still be learned (a queued one, or the
         # last one the learner took): a rejected input never moves this clock
         last = self._pending[-1][0].t if self._pending else self.last_t
         if last is not None and msg.t < last:
             why = f"time went backwards: {msg.t!r} after {last!r}"
-            self._reject(TimeOrderError.reason, why, s.key)
+            self._reject(TimeOrderError.reason, why, key)
             self._done_input(getattr(msg, "seq", None))
             return
-        self._pending.append((msg, time.monotonic()))
+        self._pending.append((msg, now))
 
     def _on_remote(self, s: Incoming) -> None:
         if s.delete:
@@ -417,7 +443,7 @@ class MapperNode:
             return None
         return self.last_t + (time.monotonic() - self._last_mono)
 
-    def _ready(self, msg: w.Sample | w.Event | w.Landmark) -> bool:
+    def _ready(self, msg: _Pending) -> bool:
         sync = getattr(msg, "sync", None)
         if not sync:
             return True
@@ -476,10 +502,10 @@ class MapperNode:
             except InputError as exc:
                 self._reject(exc.reason, str(exc), keys.activity(self.cfg.mesh, r.msg.modality))
 
-    def _process(self, msg: w.Sample | w.Event | w.Landmark) -> None:
+    def _process(self, msg: _Pending) -> None:
         lrn = self.learner
         try:
-            if isinstance(msg, w.Sample):
+            if isinstance(msg, w.Sample | _Row):
                 u = lrn.feed_sample(msg.t, msg.x, msg.pose)
             elif isinstance(msg, w.Event):
                 u = lrn.feed_event(msg.t, msg.cls, msg.similarity, msg.pose)
