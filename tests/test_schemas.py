@@ -155,3 +155,41 @@ def test_samples_batch_round_trip_and_rejections():
         w.decode(w.encode(w.Samples.model_construct(t=np.arange(5.0), x=x)), (w.Samples,))
     with pytest.raises(w.MessageError):
         w.decode(w.encode(w.Samples.model_construct(t=np.arange(6), x=x)), (w.Samples,))
+
+
+def test_pack_gives_the_bytes_of_encode():
+    """The node packs its own outputs without pydantic: same bytes as encode."""
+    from dtem.mesh.node import _pose
+
+    h = {
+        "id": 3,
+        "seq_id": 1,
+        "activity": 0.25,
+        "sensors": 2,
+        "pose": _pose((1.0, 2.0, 0.5)),
+        "label": None,
+        "landmark": "door",
+        "landmark_weight": 0.5,
+    }
+    lst = {
+        "modality": "a",
+        "zid": "z",
+        "seq": 4,
+        "t": 1.5,
+        "receptors": 9,
+        "continuity": 0.1,
+        "hypotheses": [h],
+    }
+    ev = {
+        "t": 1.5,
+        "cls": 2,
+        "similarity": 0.75,
+        "pose": None,
+        "sync": None,
+        "modality": "a",
+        "n": 7,
+        "created": None,
+        "continuity": 0.1,
+    }
+    assert w.pack(w.ActivityList, lst) == w.encode(w.ActivityList(**lst))
+    assert w.pack(w.Event, ev) == w.encode(w.Event(**ev))

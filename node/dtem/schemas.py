@@ -84,6 +84,7 @@ __all__ = [
     "decode",
     "encode",
     "json_schemas",
+    "pack",
     "write_json_schemas",
 ]
 
@@ -539,6 +540,17 @@ M = TypeVar("M", bound=Message)
 def encode(msg: Message) -> bytes:
     """The msgpack bytes of ``msg``."""
     return bytes(msgpack.packb(msg.model_dump(), use_bin_type=True))
+
+
+def pack(cls: type[Message], fields: Mapping[str, Any]) -> bytes:
+    """The bytes :func:`encode` gives for ``cls(**fields)``, without building and
+    validating the model: for a node's own outputs on its hot path. ``fields``
+    holds every field of ``cls`` but ``v`` and ``type``, in declaration order, as
+    plain Python values (nested models as such maps); tests/test_schemas.py checks
+    the bytes against :func:`encode`."""
+    return bytes(
+        msgpack.packb({"v": SCHEMA_VERSION, "type": cls.TYPE, **fields}, use_bin_type=True)
+    )
 
 
 def decode(

@@ -133,6 +133,10 @@ class _Remote:
     t_receipt: float | None
 
 
+def _pose(p: Pose | None) -> tuple[float, float, float] | None:
+    return None if p is None else (float(p[0]), float(p[1]), float(p[2]))
+
+
 class MapperNode:
     """One modality's mapper on a mesh.
 
@@ -173,7 +177,7 @@ class MapperNode:
         self.remote_labels: dict[str, dict[int, str]] = {}
         """Remote modality -> {receptor id: landmark label}, from their lists."""
         self._rec_label: dict[int, str] = {}  # own receptor id -> its landmark label
-        self.last_list: w.ActivityList | None = None
+        self._last_list: dict[str, Any] | None = None  # fields of the last list published
         self.samples = 0
         self.events = 0
         self.lists_out = 0
@@ -535,52 +539,62 @@ class MapperNode:
         self._dirty = True
 
     def _publish_update(self, u: Update) -> None:
+        # the node's own outputs are built as plain maps and packed (w.pack), not
+        # as validated pydantic models: per event that was ~25 µs of the learner
+        # thread's time, on the path to the activity list. The event goes first:
+        # consumers (the dashboard) pair each list with the event before it, and
+        # Zenoh keeps the order (same priority; the express list flushes the event)
         m = self.cfg.modality
         self.events += 1
         self.last_event_t = u.t
-        self._pubs["events"].put(
-            w.encode(
-                w.Event(
-                    t=u.t,
-                    cls=u.cls,
-                    similarity=u.similarity,
-                    pose=u.pose,
-                    modality=m,
-                    n=self.events,
-                    created=u.created,
-                    continuity=u.continuity,
-                )
-            )
-        )
         entries = []
         for h in u.hypotheses:
             lm = self.landmark_of(h.id)
             entries.append(
-                w.HypothesisEntry(
-                    id=h.id,
-                    seq_id=h.seq_id,
-                    activity=h.activity,
-                    sensors=h.sensors,
-                    pose=h.pose,
-                    label=self._rec_label.get(h.id),
-                    landmark=None if lm is None else lm[0],
-                    landmark_weight=None if lm is None else lm[1],
-                )
+                {
+                    "id": int(h.id),
+                    "seq_id": int(h.seq_id),
+                    "activity": float(h.activity),
+                    "sensors": int(h.sensors),
+                    "pose": _pose(h.pose),
+                    "label": self._rec_label.get(h.id),
+                    "landmark": None if lm is None else lm[0],
+                    "landmark_weight": None if lm is None else float(lm[1]),
+                }
             )
-        lst = w.ActivityList(
-            modality=m,
-            zid=self.zid,
-            seq=self.lists_out,
-            t=u.t,
-            receptors=u.receptors,
-            continuity=u.continuity,
-            hypotheses=entries,
-        )
-        self._pubs["activity"].put(w.encode(lst))
-        self.last_list = lst
+        lst = {
+            "modality": m,
+            "zid": self.zid,
+            "seq": self.lists_out,
+            "t": float(u.t),
+            "receptors": int(u.receptors),
+            "continuity": float(u.continuity),
+            "hypotheses": entries,
+        }
+        ev = {
+            "t": float(u.t),
+            "cls": int(u.cls),
+            "similarity": float(u.similarity),
+            "pose": _pose(u.pose),
+            "sync": None,
+            "modality": m,
+            "n": self.events,
+            "created": None if u.created is None else int(u.created),
+            "continuity": float(u.continuity),
+        }
+        self._pubs["events"].put(w.pack(w.Event, ev))
+        self._pubs["activity"].put(w.pack(w.ActivityList, lst))
+        self._last_list = lst
         self.lists_out += 1
         for p in u.imagined:
             self._publish_prediction(p)
+
+    @property
+    def last_list(self) -> w.ActivityList | None:
+        """The last activity list this node published."""
+        if self._last_list is None:
+            return None
+        return w.ActivityList.model_validate(self._last_list)
 
     def _publish_prediction(self, p: Prediction) -> None:
         self.predictions += 1
@@ -730,6 +744,7 @@ class MapperNode:
             if t1 > t0:
                 rate_s, rate_e = (s1 - s0) / (t1 - t0), (e1 - e0) / (t1 - t0)
         rejected = dict(self.rejected)
+        last = self.last_list
         if self._dropped:
             rejected["overload"] = self._dropped
         return w.Status(
@@ -755,9 +770,9 @@ class MapperNode:
             restored=self.restored,
             queued=len(self._pending),
             stats=dict(self.learner.stats()),
-            t=None if self.last_list is None else self.last_list.t,
-            continuity=None if self.last_list is None else self.last_list.continuity,
-            top=[] if self.last_list is None else list(self.last_list.hypotheses),
+            t=None if last is None else last.t,
+            continuity=None if last is None else last.continuity,
+            top=[] if last is None else list(last.hypotheses),
             labels=dict(self.labels),
         )
 
