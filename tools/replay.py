@@ -34,10 +34,15 @@ def event_json(modality: str, u: Update) -> dict[str, Any]:
         "similarity": u.similarity,
         "pose": None if u.pose is None else list(u.pose),
         "hypotheses": [
-            {"id": h.id, "seq_id": h.seq_id, "activity": h.activity,
-             "pose": None if h.pose is None else list(h.pose), "sensors": h.sensors}
+            {
+                "id": h.id,
+                "seq_id": h.seq_id,
+                "activity": h.activity,
+                "pose": None if h.pose is None else list(h.pose),
+                "sensors": h.sensors,
+            }
             for h in u.hypotheses
-        ],  # fmt: skip
+        ],
         "continuity": u.continuity,
         "receptors": u.receptors,
         "edges": u.edges,
@@ -69,8 +74,9 @@ def default_modalities(log: str | Path) -> list[str]:
 def _progress(steps: Iterable[Any], total: int | None, desc: str) -> Iterator[Any]:
     from tqdm import tqdm
 
-    yield from tqdm(steps, total=total, desc=desc, unit="scan", file=sys.stderr,
-                    disable=None, mininterval=0.5)  # fmt: skip
+    yield from tqdm(
+        steps, total=total, desc=desc, unit="scan", file=sys.stderr, disable=None, mininterval=0.5
+    )
 
 
 def replay(
@@ -84,10 +90,11 @@ def replay(
 ) -> tuple[dict[str, Any], dict[str, list[Update]]]:
     """Run ``log`` through one learner per modality, fused; return the learners
     and their updates (each modality's, in time order)."""
-    from dtem.core import Learner, Params
-    from dtem.core.fusion import run_fused
     from dtem.tools.logs import count_scans
     from dtem.tools.publish import log_steps
+
+    from dtem.core import Learner, Params
+    from dtem.core.fusion import run_fused
 
     mods = list(modalities) if modalities else default_modalities(log)
     p = params or Params()
@@ -139,14 +146,19 @@ def run(args: argparse.Namespace) -> int:
     mods = [m for m in args.modalities.split(",") if m] if args.modalities else None
     t0 = time.perf_counter()
     learners, updates = replay(
-        args.log, modalities=mods, params=params, start=args.start, limit=args.limit,
+        args.log,
+        modalities=mods,
+        params=params,
+        start=args.start,
+        limit=args.limit,
         progress=True,
-    )  # fmt: skip
+    )
     wall = time.perf_counter() - t0
     out: IO[str] | None = None
     if args.out:
-        events = sorted(((u.t, m, u) for m, us in updates.items() for u in us),
-                        key=lambda e: (e[0], e[1]))  # fmt: skip
+        events = sorted(
+            ((u.t, m, u) for m, us in updates.items() for u in us), key=lambda e: (e[0], e[1])
+        )
         tmp = Path(args.out).with_name(f".{Path(args.out).name}.tmp")
         with open(tmp, "w", encoding="utf-8") as out:
             for _, m, u in events:
@@ -157,7 +169,9 @@ def run(args: argparse.Namespace) -> int:
             write_atomic(_snapshot_path(args.snapshot, m, len(learners) > 1), lrn.to_bytes())
     for m, lrn in learners.items():
         st = lrn.stats()
-        print(f"{m}: {st['samples']} samples, {st['events']} events, {st['clusters']} clusters, "
-              f"{st['receptors']} receptors, {st['edges']} edges, {st['cross_edges']} cross edges")  # fmt: skip
+        print(
+            f"{m}: {st['samples']} samples, {st['events']} events, {st['clusters']} clusters, "
+            f"{st['receptors']} receptors, {st['edges']} edges, {st['cross_edges']} cross edges"
+        )
     print(f"wall time {wall:.1f} s" + (f"; events in {args.out}" if args.out else ""))
     return 0
