@@ -193,3 +193,5 @@ def test_pack_gives_the_bytes_of_encode():
     }
     assert w.pack(w.ActivityList, lst) == w.encode(w.ActivityList(**lst))
     assert w.pack(w.Event, ev) == w.encode(w.Event(**ev))
+    pr = {"modality": "a", "t": 2.0, "id": 1, "seq_id": 0, "cls": 3, "activity": 0.5, "kept": True}
+    assert w.pack(w.Prediction, pr) == w.encode(w.Prediction(**pr))

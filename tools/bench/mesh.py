@@ -5,10 +5,12 @@
 Measures, on this machine and in this run:
 
 - ``raw``: Zenoh put → subscriber throughput between two processes with
-  sample-sized payloads, and ping-pong round trips (one-way = half);
+  sample-sized payloads, and ping-pong round trips (one-way = half), back to
+  back and paced like the latency test (one every 5 ms: cold processes);
 - ``node``: samples/s a ``dtem node`` process sustains from a feeder over
-  Zenoh without loss (windowed feeding, 90-beam scans), checked by its
-  status (every sample processed, none rejected or dropped);
+  Zenoh without loss (windowed feeding in ``Samples`` batches, 90-beam
+  scans), checked by its status (every sample processed, none rejected or
+  dropped);
 - ``latency``: from a sample's publication to the resulting activity list
   arriving back in this process (p50, p99), next to the learner's own step
   time measured in process on the same samples.
@@ -34,6 +36,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[2]
 LOG = ROOT / ".." / "shared" / "data" / "carmen" / "freiburg-079-corrected.log.gz"
+PACE = 0.005
+"""Seconds the latency test waits for a list after each sample (most make none)."""
 PARAMS = {
     "default_modality": {
         "preprocess": {"kind": "quantiles", "bins": 18, "max_range": 10.0, "smooth": 3}
@@ -139,6 +143,15 @@ def bench_raw(tp: Any, port: int, payload: bytes, n: int, pings: int) -> dict[st
             t1 = pongs.get(timeout=10)
             if i >= 20:
                 rtts.append(t1 - t0)
+        # the latency test sends one sample every few ms, so the processes sleep
+        # between samples and pay the wake-up (on a shared VM a cold thread runs
+        # several times slower): the same ping-pong, paced like that test
+        paced = []
+        for _ in range(pings // 4):
+            time.sleep(PACE)
+            t0 = time.perf_counter()
+            ping.put(payload)
+            paced.append(pongs.get(timeout=10) - t0)
         t0 = time.perf_counter()
         for _ in range(n):
             pub.put(payload)
@@ -155,6 +168,8 @@ def bench_raw(tp: Any, port: int, payload: bytes, n: int, pings: int) -> dict[st
             "one_way_p50_us": pct(rtts, 50) / 2 * 1e6,
             "one_way_p99_us": pct(rtts, 99) / 2 * 1e6,
             "rtt_p50_us": pct(rtts, 50) * 1e6,
+            "paced_one_way_p50_us": pct(paced, 50) / 2 * 1e6,
+            "paced_one_way_p99_us": pct(paced, 99) / 2 * 1e6,
         }
     finally:
         proc.wait(30)
@@ -203,6 +218,7 @@ def bench_node(tp: Any, mesh: str, samples: list[Any]) -> dict[str, Any]:
     return {
         "samples": n,
         "beams": int(samples[0][1].size),
+        "batch": f.batch,
         "seconds": dt,
         "samples_per_s": n / dt,
         "lossless": st.samples == len(samples[: warm + n]) and not st.rejected,
@@ -229,7 +245,7 @@ def bench_latency(tp: Any, mesh: str, samples: list[Any], n: int) -> dict[str, A
         pub.put(w.encode(w.Sample(t=ts, x=x, pose=pose)))
         # one at a time: wait briefly for a list, if this sample makes an event
         try:
-            t_arr, payload = arrivals.get(timeout=0.005)
+            t_arr, payload = arrivals.get(timeout=PACE)
         except queue.Empty:
             continue
         msg = w.decode(payload, (w.ActivityList,))
@@ -320,10 +336,14 @@ def main(argv: list[str] | None = None) -> int:
     out["learner"] = step
     lat = out["latency"]["p50_us"]
     bound = 2 * out["raw"]["one_way_p50_us"] + step["event_step_p50_us"]
+    paced_bound = 2 * out["raw"]["paced_one_way_p50_us"] + step["event_step_p50_us"]
     out["targets"] = {
         "node_samples_per_s>=20000": out["node"]["samples_per_s"] >= 20_000,
         "latency_p50<=2*raw_one_way+step": lat <= bound,
         "bound_us": bound,
+        # the same bound with the raw latency measured at the latency test's pace
+        "latency_p50<=2*raw_paced_one_way+step": lat <= paced_bound,
+        "paced_bound_us": paced_bound,
     }
     json.dump(out, sys.stdout, indent=2)
     print()

@@ -598,19 +598,16 @@ class MapperNode:
 
     def _publish_prediction(self, p: Prediction) -> None:
         self.predictions += 1
-        self._pubs["prediction"].put(
-            w.encode(
-                w.Prediction(
-                    modality=self.cfg.modality,
-                    t=p.t,
-                    id=p.id,
-                    seq_id=p.seq_id,
-                    cls=p.cls,
-                    activity=p.activity,
-                    kept=p.kept,
-                )
-            )
-        )
+        fields = {
+            "modality": self.cfg.modality,
+            "t": float(p.t),
+            "id": int(p.id),
+            "seq_id": int(p.seq_id),
+            "cls": int(p.cls),
+            "activity": float(p.activity),
+            "kept": bool(p.kept),
+        }
+        self._pubs["prediction"].put(w.pack(w.Prediction, fields))
 
     def _anticipate(self) -> None:
         now = self._stream_now()
