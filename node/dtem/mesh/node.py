@@ -96,7 +96,8 @@ class NodeConfig:
     heartbeat: float = 0.5
     max_payload: int = w.MAX_PAYLOAD
     max_queued: int = 200_000
-    """Inputs queued beyond this are dropped (reason ``overload``)."""
+    """Input messages (a ``Samples`` batch is one) queued beyond this are dropped
+    (reason ``overload``)."""
     progress_every: int = 512
     """Publish progress at least every this many processed inputs under load."""
 
