@@ -159,7 +159,9 @@ class Feeder:
     def publish(
         self, t: float, samples: Mapping[str, np.ndarray[Any, Any]], pose: Pose | None = None
     ) -> None:
-        """Publish one step; returns when flow control allows the next."""
+        """Publish one step; returns when flow control allows the next. When
+        batching, the step may stay in the feeder until its batch is full or the
+        feeder waits (:meth:`flush` sends it at once)."""
         if self.sync and len(self.progress) < len(self.modalities):
             raise FeedError("lock-step feeding needs wait_ready() first")
         for m in self.modalities:
