@@ -41,8 +41,6 @@ def _quantiles(x: F64, max_range: float, levels: F64, out: F64) -> None:
         out[i] = res / max_range
 
 
-
-
 def check_sample(x: object, dim: int | None) -> F64:
     """Return ``x`` as a finite 1-D float64 array of length ``dim`` (if set).
 
