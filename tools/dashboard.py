@@ -42,6 +42,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from dtem.tools.replay import hypothesis_json
+
 __all__ = ["Dashboard", "blueprint", "register", "start_viewer"]
 
 log = logging.getLogger("dtem.dashboard")
@@ -479,16 +481,7 @@ def _record(mod: str, ev: Any, lst: Any) -> dict[str, Any]:
         "cls": ev.cls,
         "similarity": ev.similarity,
         "pose": None if ev.pose is None else list(ev.pose),
-        "hypotheses": [
-            {
-                "id": h.id,
-                "seq_id": h.seq_id,
-                "activity": h.activity,
-                "pose": None if h.pose is None else list(h.pose),
-                "sensors": h.sensors,
-            }
-            for h in lst.hypotheses
-        ],
+        "hypotheses": [hypothesis_json(h) for h in lst.hypotheses],
         "continuity": lst.continuity,
         "receptors": lst.receptors,
     }

@@ -22,7 +22,19 @@ from typing import IO, Any
 
 from dtem.core.types import Update
 
-__all__ = ["event_json", "register", "replay", "write_atomic"]
+__all__ = ["event_json", "hypothesis_json", "register", "replay", "write_atomic"]
+
+
+def hypothesis_json(h: Any) -> dict[str, Any]:
+    """One hypothesis (anything with ``id, seq_id, activity, pose, sensors``) as
+    in the events file."""
+    return {
+        "id": h.id,
+        "seq_id": h.seq_id,
+        "activity": h.activity,
+        "pose": None if h.pose is None else list(h.pose),
+        "sensors": h.sensors,
+    }
 
 
 def event_json(modality: str, u: Update) -> dict[str, Any]:
@@ -33,16 +45,7 @@ def event_json(modality: str, u: Update) -> dict[str, Any]:
         "cls": u.cls,
         "similarity": u.similarity,
         "pose": None if u.pose is None else list(u.pose),
-        "hypotheses": [
-            {
-                "id": h.id,
-                "seq_id": h.seq_id,
-                "activity": h.activity,
-                "pose": None if h.pose is None else list(h.pose),
-                "sensors": h.sensors,
-            }
-            for h in u.hypotheses
-        ],
+        "hypotheses": [hypothesis_json(h) for h in u.hypotheses],
         "continuity": u.continuity,
         "receptors": u.receptors,
         "edges": u.edges,
