@@ -53,3 +53,10 @@ def test_cross_inputs_name_the_remote_receptors() -> None:
         assert all(m == "sonar" and 0 <= i < 13 and 0 < w <= 1 for m, i, w in a)
         total += len(a)
     assert total == fast.stats()["cross_edges"]
+
+
+def test_cross_inputs_survive_a_snapshot() -> None:
+    lrn = build(Learner)
+    again = Learner.from_bytes(lrn.to_bytes())
+    for rid in range(lrn.stats()["receptors"]):
+        assert again.cross_inputs(rid) == lrn.cross_inputs(rid)

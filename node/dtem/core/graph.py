@@ -566,6 +566,10 @@ def anticipate_kernel(rf, ri, ef, ei, gs, gf, pf, pi, now):
 
 
 # --------------------------------------------------------------- storage
+_A = np.ndarray
+_Arrays = tuple[_A, _A, _A, _A, _A, _A, _A, _A, _A]
+
+
 class GraphStore:
     """The graph's arrays, their growth, and the parameter arrays of the kernels."""
 
@@ -625,6 +629,20 @@ class GraphStore:
         self.ef = np.zeros((NEF, edge_cap), dtype=np.float64)
         self.ei = np.full((NEI, edge_cap), -1, dtype=np.int32)
         self.cls_tab = np.full((2, 64), -1, dtype=np.int64)
+
+    def arrays(self) -> _Arrays:
+        """The state arrays in the order every event kernel takes them."""
+        return (
+            self.rf,
+            self.ri,
+            self.ef,
+            self.ei,
+            self.cls_tab,
+            self.gs,
+            self.gf,
+            self.pf,
+            self.pi,
+        )
 
     # sizes ------------------------------------------------------------------
     @property

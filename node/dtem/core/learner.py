@@ -18,7 +18,7 @@ import numpy as np
 
 from . import graph as g
 from .clustering import Clusterer
-from .errors import InvalidRemoteError, InvalidSampleError
+from .errors import InvalidRemoteError, InvalidSampleError, ParamsError
 from .inputs import MAX_CLASS, check_event, check_pose, check_remote, check_time
 from .params import Params
 from .preprocess import Preprocessor, check_sample
@@ -54,7 +54,7 @@ class Learner:
 
     def __init__(self, params: Params | None = None, *, modality: str) -> None:
         if not isinstance(modality, str) or not modality:
-            raise InvalidRemoteError(f"modality must be a non-empty string, got {modality!r}")
+            raise ParamsError(f"modality must be a non-empty string, got {modality!r}")
         self.params = params or Params()
         self.modality = modality
         mp = self.params.modality(modality)
@@ -65,6 +65,7 @@ class Learner:
         self._mirror_of: dict[tuple[int, int], int] = {}  # (mod, remote id) -> index
         # per receptor index, for building hypotheses without touching arrays
         self._rec_id: list[int] = []
+        self._local_at: list[int] = []  # local receptor id -> storage index
         self._rec_seq: list[int] = []
         self._rec_pose: list[Pose | None] = []
         self.sample_dim: int | None = None
@@ -130,15 +131,7 @@ class Learner:
             has[0] = 1
         first_new = st.n_receptors
         g.feed_events_kernel(
-            st.rf,
-            st.ri,
-            st.ef,
-            st.ei,
-            st.cls_tab,
-            st.gs,
-            st.gf,
-            st.pf,
-            st.pi,
+            *st.arrays(),
             ts,
             ks,
             ss,
@@ -149,6 +142,7 @@ class Learner:
         )
         if st.n_receptors > first_new:
             self._rec_id.append(int(st.ri[g.RI_ID, first_new]))
+            self._local_at.append(first_new)
             self._rec_seq.append(int(st.ri[g.RI_SEQ, first_new]))
             self._rec_pose.append(pose)
         return self._updates(ts, ks, ss, [pose], out_i, out_f)[0]
@@ -216,15 +210,7 @@ class Learner:
             room = min(n - done, max(1, st.n_receptors))
             st.ensure(receptors=room, edges=st.edges_per_event() * room)
             k = g.feed_events_kernel(
-                st.rf,
-                st.ri,
-                st.ef,
-                st.ei,
-                st.cls_tab,
-                st.gs,
-                st.gf,
-                st.pf,
-                st.pi,
+                *st.arrays(),
                 ts[done:],
                 ks[done:],
                 ss[done:],
@@ -237,6 +223,7 @@ class Learner:
         # receptors the kernel created are consecutive, in event order
         if st.n_receptors > first_new:
             self._rec_id += st.ri[g.RI_ID, first_new : st.n_receptors].tolist()
+            self._local_at += range(first_new, st.n_receptors)
             self._rec_seq += st.ri[g.RI_SEQ, first_new : st.n_receptors].tolist()
             self._rec_pose += [poses[i] for i in np.flatnonzero(out_i[:, g.OI_CREATED] >= 0)]
         return self._updates(ts, ks, ss, poses, out_i, out_f)
@@ -400,7 +387,7 @@ class Learner:
         st = self._g
         if not 0 <= receptor < int(st.gs[g.G_NLOCAL]):
             raise InvalidRemoteError(f"no local receptor {receptor}")
-        index = self._local_index(receptor)
+        index = self._local_at[receptor]
         mods = self.remote_modalities
         out: list[tuple[str, int, float]] = []
         e = int(st.ri[g.RI_FIRST_IN, index])
@@ -411,11 +398,6 @@ class Learner:
                 out.append((mods[mod], int(st.ri[g.RI_ID, src]), float(st.ef[g.EF_OMEGA, e])))
             e = int(st.ei[g.EI_NEXT_IN, e])
         return sorted(out, key=lambda c: -c[2])
-
-    def _local_index(self, receptor: int) -> int:
-        """Storage index of local receptor id ``receptor``."""
-        ri = self._g.ri[:, : self._g.n_receptors]
-        return int(np.flatnonzero((ri[g.RI_MOD] < 0) & (ri[g.RI_ID] == receptor))[0])
 
     def stats(self) -> dict[str, int]:
         gs = self._g.gs
