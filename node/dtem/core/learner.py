@@ -12,6 +12,7 @@ import gc
 import math
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -25,6 +26,10 @@ from .preprocess import Preprocessor, check_sample
 from .types import Hypothesis, Pose, Prediction, RemoteHypothesis, Update
 
 __all__ = ["Learner"]
+
+_new_hypothesis = partial(tuple.__new__, Hypothesis)
+_new_update = partial(tuple.__new__, Update)
+_NONE_IF_NEG = {-1: None}  # created receptor id, or None (``dict.get(c, c)``)
 
 
 @contextmanager
@@ -145,7 +150,36 @@ class Learner:
             self._local_at.append(first_new)
             self._rec_seq.append(int(st.ri[g.RI_SEQ, first_new]))
             self._rec_pose.append(pose)
-        return self._updates(ts, ks, ss, [pose], out_i, out_f)[0]
+        return self._update_one(t, k, s, pose, out_i[0], out_f[0])
+
+    def _update_one(
+        self, t: float, k: int, s: float, pose: Pose | None, oi: np.ndarray, of: np.ndarray
+    ) -> Update:
+        """One output row as an Update: plain indexing, cheaper than the
+        column-wise batch path for a single event."""
+        mp = self.params.m_pub
+        row, frow = oi.tolist(), of.tolist()
+        rid, rseq, rpose = self._rec_id, self._rec_seq, self._rec_pose
+        hi, hs, ha = g.OI_FIXED, g.OI_FIXED + mp, g.OF_FIXED
+        hyps = tuple(
+            _new_hypothesis((rid[r], rseq[r], frow[ha + j], rpose[r], row[hs + j]))
+            for j, r in enumerate(row[hi : hi + row[g.OI_NHYP]])
+        )
+        created = row[g.OI_CREATED]
+        return _new_update(
+            (
+                t,
+                k,
+                s,
+                pose,
+                hyps,
+                frow[g.OF_H],
+                None if created < 0 else rid[created],
+                row[g.OI_RECEPTORS],
+                row[g.OI_EDGES],
+                self._imagined(oi, of) if row[g.OI_NPRED] else (),
+            )
+        )
 
     def feed_events(
         self, t: object, cls: object, similarity: object, pose: object = None
@@ -237,65 +271,76 @@ class Learner:
         out_i: np.ndarray,
         out_f: np.ndarray,
     ) -> list[Update]:
-        mp = self.params.m_pub
-        oi = out_i.tolist()
-        of = out_f.tolist()
-        tl, kl, sl = ts.tolist(), ks.tolist(), ss.tolist()
-        rid, rseq, rpose = self._rec_id, self._rec_seq, self._rec_pose
-        updates: list[Update] = []
-        with _gc_paused():
-            self._build(updates, tl, kl, sl, poses, oi, of, rid, rseq, rpose, mp)
-        return updates
+        """The kernel's output rows as Updates.
 
-    def _build(
-        self,
-        updates: list[Update],
-        tl: list[float],
-        kl: list[int],
-        sl: list[float],
-        poses: list[Pose | None],
-        oi: list[list[int]],
-        of: list[list[float]],
-        rid: list[int],
-        rseq: list[int],
-        rpose: list[Pose | None],
-        mp: int,
-    ) -> None:
-        hi, hs, pi_, pf_ = g.OI_FIXED, g.OI_FIXED + mp, g.OI_FIXED + 2 * mp, g.OF_FIXED + mp
-        nh_, cr_, np_, rc_, ed_ = g.OI_NHYP, g.OI_CREATED, g.OI_NPRED, g.OI_RECEPTORS, g.OI_EDGES
-        h_, ha_ = g.OF_H, g.OF_FIXED
-        make = tuple.__new__
-        for i in range(len(tl)):
-            row, frow = oi[i], of[i]
-            hyps = tuple(
-                make(Hypothesis, (rid[r], rseq[r], frow[ha_ + j], rpose[r], row[hs + j]))
-                for j, r in enumerate(row[hi : hi + row[nh_]])
-            )
-            imagined: tuple[Prediction, ...] = ()
-            if row[np_]:
-                imagined = tuple(
-                    self._prediction(
-                        frow[pf_ + 2 * q],
-                        row[pi_ + 2 * q],
-                        frow[pf_ + 2 * q + 1],
-                        bool(row[pi_ + 2 * q + 1]),
-                    )
-                    for q in range(row[np_])
+        Built column by column with numpy and C-level ``map``/``zip`` (no
+        Python loop per event): at a few µs per event the kernel is otherwise
+        outrun by the bytecode that would wrap its results.
+        """
+        mp = self.params.m_pub
+        ri = self._g.ri
+        n = ts.size
+        nh = out_i[:, g.OI_NHYP]
+        taken = np.arange(mp) < nh[:, None]  # (n, m_pub), row-major = event order
+        rows = out_i[:, g.OI_FIXED : g.OI_FIXED + mp][taken]
+        sensors = out_i[:, g.OI_FIXED + mp : g.OI_FIXED + 2 * mp][taken]
+        acts = out_f[:, g.OF_FIXED : g.OF_FIXED + mp][taken]
+        created = out_i[:, g.OI_CREATED]
+        created_id = np.where(created >= 0, ri[g.RI_ID, np.maximum(created, 0)], -1)
+        ends = np.cumsum(nh)
+        with _gc_paused():
+            row_l = rows.tolist()
+            flat = list(
+                map(
+                    _new_hypothesis,
+                    zip(
+                        ri[g.RI_ID, rows].tolist(),
+                        ri[g.RI_SEQ, rows].tolist(),
+                        acts.tolist(),
+                        map(self._rec_pose.__getitem__, row_l),
+                        sensors.tolist(),
+                        strict=True,
+                    ),
                 )
-            created = row[cr_]
-            fields = (
-                tl[i],
-                kl[i],
-                sl[i],
-                poses[i],
-                hyps,
-                frow[h_],
-                None if created < 0 else rid[created],
-                row[rc_],
-                row[ed_],
-                imagined,
             )
-            updates.append(make(Update, fields))
+            hyps = list(
+                map(tuple, map(flat.__getitem__, map(slice, (ends - nh).tolist(), ends.tolist())))
+            )
+            cid = created_id.tolist()
+            imagined: list[tuple[Prediction, ...]] = [()] * n
+            for i in np.flatnonzero(out_i[:, g.OI_NPRED]).tolist():
+                imagined[i] = self._imagined(out_i[i], out_f[i])
+            return list(
+                map(
+                    _new_update,
+                    zip(
+                        ts.tolist(),
+                        ks.tolist(),
+                        ss.tolist(),
+                        poses,
+                        hyps,
+                        out_f[:, g.OF_H].tolist(),
+                        map(_NONE_IF_NEG.get, cid, cid),
+                        out_i[:, g.OI_RECEPTORS].tolist(),
+                        out_i[:, g.OI_EDGES].tolist(),
+                        imagined,
+                        strict=True,
+                    ),
+                )
+            )
+
+    def _imagined(self, row: np.ndarray, frow: np.ndarray) -> tuple[Prediction, ...]:
+        mp = self.params.m_pub
+        pi_, pf_ = g.OI_FIXED + 2 * mp, g.OF_FIXED + mp
+        return tuple(
+            self._prediction(
+                float(frow[pf_ + 2 * q]),
+                int(row[pi_ + 2 * q]),
+                float(frow[pf_ + 2 * q + 1]),
+                bool(row[pi_ + 2 * q + 1]),
+            )
+            for q in range(int(row[g.OI_NPRED]))
+        )
 
     def _prediction(self, t: float, r: int, activity: float, kept: bool) -> Prediction:
         ri = self._g.ri
