@@ -1,7 +1,11 @@
 """The temporal event graph (ALGORITHM §3–§5) as numba kernels.
 
 Storage is struct-of-arrays, one row per field (``rf[RF_T, i]`` is the
-trigger time of receptor ``i``), grown by doubling in :class:`GraphStore`:
+trigger time of receptor ``i``), grown by doubling in :class:`GraphStore`.
+The arrays are stored in Fortran order, so the fields of one receptor (or one
+edge) lie side by side in memory: an event visits a handful of receptors
+scattered over a big map, and each visit then costs one or two cache lines
+instead of one per field (docs/performance.md).
 
 - receptors ``rf`` (float64, ``NRF × cap``) and ``ri`` (int64, ``NRI × cap``),
   local receptors and cross-mirror receptors alike (``RI_MOD`` ≥ 0 for a mirror);
@@ -9,8 +13,11 @@ trigger time of receptor ``i``), grown by doubling in :class:`GraphStore`:
   edge on two doubly linked lists, its source's outputs and its target's
   inputs, kept in creation order like the reference's Python lists; freed
   slots are reused through a free list. 5·8 + 6·4 = 64 bytes per edge;
-- ``cls_tab`` (int64, ``2 × n_classes``): head and tail of each class's
-  receptor list, in creation order;
+- ``cls_tab`` (int64, ``3 × n_classes``): start, count and capacity of each
+  class's block in ``members`` (int64), which lists the class's receptors in
+  creation order. A full block moves to the end of ``members`` with twice its
+  capacity; ``gs[G_MEMBERS]`` is the end of the used part. The blocks are
+  rebuilt from ``RI_CLS`` on restore (:func:`rebuild_members`);
 - ``gs``/``gf``: the scalars of the procedure (event counter, continuity, the
   activity lists ``ACT`` and ``D``, the cross-edge bundles) at fixed offsets.
 
@@ -41,11 +48,10 @@ NRF = 6
     RI_LAST_IN,
     RI_FIRST_OUT,
     RI_LAST_OUT,
-    RI_NEXT_CLS,
     RI_SENSORS,
     RI_HASPOSE,
-) = range(12)
-NRI = 12
+) = range(11)
+NRI = 11
 # edge fields
 EF_DELTA, EF_SIGMA, EF_OMEGA, EF_LAM, EF_TAU = range(5)
 NEF = 5
@@ -68,8 +74,12 @@ NEI = 6
     G_HWM,
     G_NFREE,
     G_NMODS,
-) = range(15)
+    G_MEMBERS,
+) = range(16)
 G_FIXED = 16
+# class table rows
+CT_START, CT_COUNT, CT_CAP = range(3)
+CT_FIRST_CAP = 4
 # global float state
 GF_H, GF_LAST_T, GF_NEXT_T, GF_NEXT_EXPECT = range(4)
 NGF = 4
@@ -116,6 +126,12 @@ OF_H = 0
 OF_FIXED = 1
 
 
+# exp(-x) underflows to 0.0 beyond _EXP_ZERO, and 1 - exp(-x) rounds to 1.0
+# beyond _EXP_ONE (exp(-x) < 2**-54): shortcuts that give the same floats.
+_EXP_ZERO = 746.0
+_EXP_ONE = 40.0
+
+
 # ------------------------------------------------------------------ edges
 @kernel
 def _edge_activity(rf, ef, ei, e):
@@ -127,7 +143,10 @@ def _edge_activity(rf, ef, ei, e):
     dt = rf[RF_T, dst] - rf[RF_T, src]
     z = ef[EF_TAU, e] * dt - ef[EF_DELTA, e]
     sig = ef[EF_SIGMA, e]
-    return amp * math.exp(-(z * z) / (2.0 * sig * sig))
+    q = (z * z) / (2.0 * sig * sig)
+    if q > _EXP_ZERO:
+        return 0.0  # exp(-q) is exactly 0.0 in float64: skip the call
+    return amp * math.exp(-q)
 
 
 @kernel
@@ -251,7 +270,8 @@ def _stimulate(rf, ri, ef, ei, gs, pf, r, s, xmax, decay):
         if xmax[q] > pf[P_ALOW]:
             sensors += 1
     x = min(pf[P_KAPPA], total)
-    f = 1.0 - math.exp(-pf[P_CR] * (gs[G_N] - ri[RI_N, r]))
+    rest = pf[P_CR] * (gs[G_N] - ri[RI_N, r])
+    f = 1.0 if rest > _EXP_ONE else 1.0 - math.exp(-rest)
     alpha = 1.0 - math.exp(-s * f * (1.0 + pf[P_CA]) * (pf[P_EPS] + m + x))
     return alpha, e_star, sensors, dropped
 
@@ -340,9 +360,79 @@ def _imagine(rf, ri, ef, ei, gs, gf, pf, pi, xmax):
     return ta, r, rf[RF_ALPHA, r], kept
 
 
+# ---------------------------------------------------------------- classes
+@kernel
+def members_needed(cls_tab, k):
+    """Room in ``members`` that adding a receptor to class ``k`` may take."""
+    cap = cls_tab[CT_CAP, k] if k < cls_tab.shape[1] else 0
+    return max(2 * cap, CT_FIRST_CAP)
+
+
+@kernel
+def _join_class(cls_tab, members, gs, k, r):
+    """Append receptor ``r`` to class ``k``, moving a full block to the end."""
+    count = cls_tab[CT_COUNT, k]
+    if count == cls_tab[CT_CAP, k]:
+        cap = max(2 * count, CT_FIRST_CAP)
+        start = gs[G_MEMBERS]
+        for j in range(count):
+            members[start + j] = members[cls_tab[CT_START, k] + j]
+        cls_tab[CT_START, k] = start
+        cls_tab[CT_CAP, k] = cap
+        gs[G_MEMBERS] = start + cap
+    members[cls_tab[CT_START, k] + count] = r
+    cls_tab[CT_COUNT, k] = count + 1
+
+
+@kernel
+def rebuild_members(ri, n, cls_tab, members):
+    """Class blocks as the event stream built them: local receptors joined
+    their class in storage (= creation) order. Returns the used length."""
+    used = 0
+    gs = np.zeros(G_FIXED, dtype=np.int64)
+    for r in range(n):
+        k = ri[RI_CLS, r]
+        if ri[RI_MOD, r] < 0 and k >= 0:
+            if used + members_needed(cls_tab, k) > members.shape[0]:
+                return -1
+            _join_class(cls_tab, members, gs, k, r)
+            used = gs[G_MEMBERS]
+    return used
+
+
+@kernel
+def _touch(rf, ri, ef, ei, members, start, count):
+    """Read what step 2 will read, for all receptors of the class at once.
+
+    The receptors lie scattered over the map; step 2 visits them one after
+    the other and each visit waits on a chain of misses (receptor → its input
+    edge → the edge's source). Here the chains of different receptors do not
+    depend on each other, so the memory system serves them in parallel and
+    step 2 then runs from cache. The sum only keeps the loads alive.
+    """
+    acc = 0.0
+    for j in range(start, start + count):
+        r = members[j]
+        # first and last field of each record: a record may straddle two lines
+        acc += rf[RF_ALPHA, r] + rf[RF_PTH, r] + ri[RI_CLS, r] + ri[RI_HASPOSE, r]
+        e = ri[RI_FIRST_IN, r]
+        while e >= 0:
+            src = ei[EI_SRC, e]
+            acc += rf[RF_ALPHA, src] + rf[RF_T, src] + ri[RI_MOD, src]
+            acc += ef[EF_DELTA, e] + ef[EF_TAU, e] + ei[EI_PREV_OUT, e]
+            e = ei[EI_NEXT_IN, e]
+        e = ri[RI_FIRST_OUT, r]
+        while e >= 0:
+            acc += ef[EF_DELTA, e] + ef[EF_TAU, e] + ei[EI_DST, e] + ei[EI_PREV_OUT, e]
+            e = ei[EI_NEXT_OUT, e]
+    return acc
+
+
 # ------------------------------------------------------------------ §3.1
 @kernel
-def _event(rf, ri, ef, ei, cls_tab, gs, gf, pf, pi, xmax, t, k, s, pose, has_pose, out_i, out_f):
+def _event(
+    rf, ri, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, t, k, s, pose, has_pose, out_i, out_f
+):
     gs[G_N] += 1
     n_ev = gs[G_N]
     off_act = pi[PI_OFF_ACT]
@@ -354,8 +444,11 @@ def _event(rf, ri, ef, ei, cls_tab, gs, gf, pf, pi, xmax, t, k, s, pose, has_pos
     a_low = pf[P_ALOW]
     # 2. stimulate every receptor of class k
     dropped = False
-    r = cls_tab[0, k] if k < cls_tab.shape[1] else -1
-    while r >= 0:
+    start = cls_tab[CT_START, k] if k < cls_tab.shape[1] else 0
+    count = cls_tab[CT_COUNT, k] if k < cls_tab.shape[1] else 0
+    xmax[0] = _touch(rf, ri, ef, ei, members, start, count)
+    for j in range(start, start + count):
+        r = members[j]
         rf[RF_S, r] = s
         rf[RF_T, r] = t
         alpha, e_star, sensors, dropped_in = _stimulate(rf, ri, ef, ei, gs, pf, r, s, xmax, True)
@@ -383,7 +476,6 @@ def _event(rf, ri, ef, ei, cls_tab, gs, gf, pf, pi, xmax, t, k, s, pose, has_pos
             e = ei[EI_NEXT_OUT, e]
         if alpha > a_low:
             _insert_act(rf, gs, pi, r)
-        r = ri[RI_NEXT_CLS, r]
     a0 = gs[off_act] if gs[G_ACT_N] > 0 else -1
     # 3. adaptation of the winner's input edges
     if a0 >= 0:
@@ -443,18 +535,13 @@ def _event(rf, ri, ef, ei, cls_tab, gs, gf, pf, pi, xmax, t, k, s, pose, has_pos
             ri[RI_LAST_IN, c] = -1
             ri[RI_FIRST_OUT, c] = -1
             ri[RI_LAST_OUT, c] = -1
-            ri[RI_NEXT_CLS, c] = -1
             ri[RI_SENSORS, c] = 1
             ri[RI_HASPOSE, c] = has_pose
             if has_pose:
                 rf[RF_PX, c] = pose[0]
                 rf[RF_PY, c] = pose[1]
                 rf[RF_PTH, c] = pose[2]
-            if cls_tab[1, k] >= 0:
-                ri[RI_NEXT_CLS, cls_tab[1, k]] = c
-            else:
-                cls_tab[0, k] = c
-            cls_tab[1, k] = c
+            _join_class(cls_tab, members, gs, k, c)
             gs[G_NLOCAL] += 1
             if gs[G_L] >= 0:
                 _create_edge(rf, ri, ef, ei, gs, pf, gs[G_L], c, pf[P_OMEGA0])
@@ -473,8 +560,8 @@ def _event(rf, ri, ef, ei, cls_tab, gs, gf, pf, pi, xmax, t, k, s, pose, has_pos
                 _create_edge(rf, ri, ef, ei, gs, pf, mirror, target, pf[P_OMEGA0])
             gs[pi[PI_OFF_BUNDLE_N] + mod] = 0
     # remove decayed edges below omega_min: outputs and cross inputs of class k
-    r = cls_tab[0, k] if k < cls_tab.shape[1] and dropped else -1
-    while r >= 0:
+    for j in range(start, start + count if dropped else start):
+        r = members[j]
         e = ri[RI_FIRST_OUT, r]
         while e >= 0:
             nxt = ei[EI_NEXT_OUT, e]
@@ -487,7 +574,6 @@ def _event(rf, ri, ef, ei, cls_tab, gs, gf, pf, pi, xmax, t, k, s, pose, has_pos
             if ri[RI_MOD, ei[EI_SRC, e]] >= 0 and ef[EF_OMEGA, e] < pf[P_OMEGAMIN]:
                 _remove_edge(ri, ei, gs, e)
             e = nxt
-        r = ri[RI_NEXT_CLS, r]
     gf[GF_LAST_T] = t
     _schedule(rf, ri, ef, ei, gs, gf, pf, pi)
     # outputs
@@ -506,53 +592,63 @@ def _event(rf, ri, ef, ei, cls_tab, gs, gf, pf, pi, xmax, t, k, s, pose, has_pos
 
 
 @kernel
-def feed_events_kernel(
-    rf, ri, ef, ei, cls_tab, gs, gf, pf, pi, ts, ks, ss, poses, has_pose, out_i, out_f
+def _feed(
+    rf, ri, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, t, k, s, pose, has_pose, out_i, out_f
 ):
-    """Process events in order until done or out of room; returns how many.
-
-    Before each event, anticipated events due strictly before its time are
-    imagined (§4) and written to the event's output row.
-    """
-    xmax = np.zeros(max(pi[PI_MAXMODS], 1), dtype=np.float64)
-    n_mods = gs[G_NMODS]
-    need_edges = 3 + n_mods * pi[PI_B]
+    """One event, after imagining the anticipated events due strictly before
+    its time (§4, written to its output row); False, untouched, when the
+    storage lacks room for it."""
+    need_edges = 3 + gs[G_NMODS] * pi[PI_B]
+    if (
+        k >= cls_tab.shape[1]
+        or gs[G_NREC] + 1 > rf.shape[1]
+        or ef.shape[1] - gs[G_HWM] + gs[G_NFREE] < need_edges
+        or gs[G_MEMBERS] + members_needed(cls_tab, k) > members.shape[0]
+    ):
+        return False
     m_pub = pi[PI_MPUB]
     pred_i = OI_FIXED + 2 * m_pub
     pred_f = OF_FIXED + m_pub
+    npred = 0
+    while gs[G_NEXT_DST] >= 0 and gf[GF_NEXT_T] < t:
+        ta, rr, act, kept = _imagine(rf, ri, ef, ei, gs, gf, pf, pi, xmax)
+        out_f[pred_f + 2 * npred] = ta
+        out_f[pred_f + 2 * npred + 1] = act
+        out_i[pred_i + 2 * npred] = rr
+        out_i[pred_i + 2 * npred + 1] = 1 if kept else 0
+        npred += 1
+    out_i[OI_NPRED] = npred
+    _event(
+        rf, ri, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, t, k, s, pose, has_pose, out_i,
+        out_f,
+    )  # fmt: skip
+    return True
+
+
+@kernel
+def feed_events_kernel(
+    rf, ri, ef, ei, cls_tab, members, gs, gf, pf, pi, ts, ks, ss, poses, has_pose, out_i, out_f
+):
+    """Process events in order until done or out of room; returns how many."""
+    xmax = np.zeros(max(pi[PI_MAXMODS], 1), dtype=np.float64)
     for i in range(ts.shape[0]):
-        free_edges = ef.shape[1] - gs[G_HWM] + gs[G_NFREE]
-        if gs[G_NREC] + 1 > rf.shape[1] or free_edges < need_edges:
+        if not _feed(
+            rf, ri, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, ts[i], ks[i], ss[i],
+            poses[i], has_pose[i], out_i[i], out_f[i],
+        ):  # fmt: skip
             return i
-        npred = 0
-        while gs[G_NEXT_DST] >= 0 and gf[GF_NEXT_T] < ts[i]:
-            ta, rr, act, kept = _imagine(rf, ri, ef, ei, gs, gf, pf, pi, xmax)
-            out_f[i, pred_f + 2 * npred] = ta
-            out_f[i, pred_f + 2 * npred + 1] = act
-            out_i[i, pred_i + 2 * npred] = rr
-            out_i[i, pred_i + 2 * npred + 1] = 1 if kept else 0
-            npred += 1
-        out_i[i, OI_NPRED] = npred
-        _event(
-            rf,
-            ri,
-            ef,
-            ei,
-            cls_tab,
-            gs,
-            gf,
-            pf,
-            pi,
-            xmax,
-            ts[i],
-            ks[i],
-            ss[i],
-            poses[i],
-            has_pose[i],
-            out_i[i],
-            out_f[i],
-        )
     return ts.shape[0]
+
+
+@kernel
+def feed_one_kernel(
+    rf, ri, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, pose, t, k, s, has_pose, out_i, out_f
+):
+    """One event from scalars (the per-call path: no input arrays to fill)."""
+    return _feed(
+        rf, ri, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, t, k, s, pose, has_pose, out_i,
+        out_f,
+    )  # fmt: skip
 
 
 @kernel
@@ -567,7 +663,7 @@ def anticipate_kernel(rf, ri, ef, ei, gs, gf, pf, pi, now):
 
 # --------------------------------------------------------------- storage
 _A = np.ndarray
-_Arrays = tuple[_A, _A, _A, _A, _A, _A, _A, _A, _A]
+_Arrays = tuple[_A, _A, _A, _A, _A, _A, _A, _A, _A, _A]
 
 
 class GraphStore:
@@ -624,11 +720,12 @@ class GraphStore:
         self.gf[GF_LAST_T] = -math.inf
         self.gf[GF_NEXT_T] = math.nan
         self.gf[GF_NEXT_EXPECT] = math.nan
-        self.rf = np.zeros((NRF, rec_cap), dtype=np.float64)
-        self.ri = np.full((NRI, rec_cap), -1, dtype=np.int64)
-        self.ef = np.zeros((NEF, edge_cap), dtype=np.float64)
-        self.ei = np.full((NEI, edge_cap), -1, dtype=np.int32)
-        self.cls_tab = np.full((2, 64), -1, dtype=np.int64)
+        self.rf = np.zeros((NRF, rec_cap), dtype=np.float64, order="F")
+        self.ri = np.full((NRI, rec_cap), -1, dtype=np.int64, order="F")
+        self.ef = np.zeros((NEF, edge_cap), dtype=np.float64, order="F")
+        self.ei = np.full((NEI, edge_cap), -1, dtype=np.int32, order="F")
+        self.cls_tab = np.zeros((3, 64), dtype=np.int64, order="F")
+        self.members = np.full(4 * rec_cap, -1, dtype=np.int64)
 
     def arrays(self) -> _Arrays:
         """The state arrays in the order every event kernel takes them."""
@@ -638,6 +735,7 @@ class GraphStore:
             self.ef,
             self.ei,
             self.cls_tab,
+            self.members,
             self.gs,
             self.gf,
             self.pf,
@@ -665,7 +763,14 @@ class GraphStore:
             self.ef = _widen(self.ef, cap, 0.0)
             self.ei = _widen(self.ei, cap, -1)
         if max_cls >= self.cls_tab.shape[1]:
-            self.cls_tab = _widen(self.cls_tab, _doubled(self.cls_tab.shape[1], max_cls + 1), -1)
+            self.cls_tab = _widen(self.cls_tab, _doubled(self.cls_tab.shape[1], max_cls + 1), 0)
+        # a class block may move on each new receptor: room for that, twice over
+        biggest = int(self.cls_tab[CT_CAP].max(initial=0))
+        need = int(self.gs[G_MEMBERS]) + 4 * receptors + 2 * max(2 * biggest, CT_FIRST_CAP)
+        if need > self.members.size:
+            members = np.full(_doubled(self.members.size, need), -1, dtype=np.int64)
+            members[: self.members.size] = self.members
+            self.members = members
 
     def edges_per_event(self) -> int:
         return 3 + int(self.gs[G_NMODS]) * self.p.bundle
@@ -683,6 +788,6 @@ def _doubled(cap: int, need: int) -> int:
 
 
 def _widen(a: np.ndarray, cap: int, fill: float) -> np.ndarray:
-    out = np.full((a.shape[0], cap), fill, dtype=a.dtype)
+    out = np.full((a.shape[0], cap), fill, dtype=a.dtype, order="F")
     out[:, : a.shape[1]] = a
     return out

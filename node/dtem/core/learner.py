@@ -77,14 +77,12 @@ class Learner:
         self.last_time: float | None = None
         self.samples = 0
         self._wi, self._wf = self._g.out_layout()
+        # the per-call path's buffers: kernel scratch, pose, output rows
         self._one = (
-            np.zeros(1),
-            np.zeros(1, dtype=np.int64),
-            np.zeros(1),
-            np.zeros((1, 3)),
-            np.zeros(1, dtype=np.int64),
-            np.zeros((1, self._wi), dtype=np.int64),
-            np.zeros((1, self._wf)),
+            np.zeros(max(self.params.max_modalities, 1)),
+            np.zeros(3),
+            np.zeros(self._wi, dtype=np.int64),
+            np.zeros(self._wf),
         )
 
     # ------------------------------------------------------------- inputs
@@ -119,46 +117,33 @@ class Learner:
         return self._run_one(tf, k, s, ps)
 
     def _run_one(self, t: float, k: int, s: float, pose: Pose | None) -> Update:
-        """One event through preallocated one-row buffers (the per-call path)."""
+        """One event through preallocated one-row buffers (the per-call path).
+
+        The kernel checks the room it needs and returns 0 when it lacks any;
+        only then does Python look at capacities.
+        """
         st = self._g
-        if (
-            k >= st.cls_tab.shape[1]
-            or st.n_receptors >= st.rf.shape[1]
-            or st.free_edges() < st.edges_per_event()
-        ):
+        xmax, pa, out_i, out_f = self._one
+        if pose is not None:
+            pa[:] = pose
+        has = 0 if pose is None else 1
+        while not g.feed_one_kernel(*st.arrays(), xmax, pa, t, k, s, has, out_i, out_f):
             st.ensure(receptors=max(1, st.n_receptors), edges=st.edges_per_event() * 64, max_cls=k)
-        ts, ks, ss, pa, has, out_i, out_f = self._one
-        ts[0], ks[0], ss[0] = t, k, s
-        if pose is None:
-            has[0] = 0
-        else:
-            pa[0] = pose
-            has[0] = 1
-        first_new = st.n_receptors
-        g.feed_events_kernel(
-            *st.arrays(),
-            ts,
-            ks,
-            ss,
-            pa,
-            has,
-            out_i,
-            out_f,
-        )
-        if st.n_receptors > first_new:
-            self._rec_id.append(int(st.ri[g.RI_ID, first_new]))
-            self._local_at.append(first_new)
-            self._rec_seq.append(int(st.ri[g.RI_SEQ, first_new]))
+        row, frow = out_i.tolist(), out_f.tolist()
+        created = row[g.OI_CREATED]
+        if created >= 0:  # the kernel's new receptor: the next storage index
+            self._rec_id.append(int(st.ri[g.RI_ID, created]))
+            self._local_at.append(created)
+            self._rec_seq.append(int(st.ri[g.RI_SEQ, created]))
             self._rec_pose.append(pose)
-        return self._update_one(t, k, s, pose, out_i[0], out_f[0])
+        return self._update_one(t, k, s, pose, row, frow)
 
     def _update_one(
-        self, t: float, k: int, s: float, pose: Pose | None, oi: np.ndarray, of: np.ndarray
+        self, t: float, k: int, s: float, pose: Pose | None, row: list[int], frow: list[float]
     ) -> Update:
         """One output row as an Update: plain indexing, cheaper than the
         column-wise batch path for a single event."""
         mp = self.params.m_pub
-        row, frow = oi.tolist(), of.tolist()
         rid, rseq, rpose = self._rec_id, self._rec_seq, self._rec_pose
         hi, hs, ha = g.OI_FIXED, g.OI_FIXED + mp, g.OF_FIXED
         hyps = tuple(
@@ -177,7 +162,7 @@ class Learner:
                 None if created < 0 else rid[created],
                 row[g.OI_RECEPTORS],
                 row[g.OI_EDGES],
-                self._imagined(oi, of) if row[g.OI_NPRED] else (),
+                self._imagined(row, frow) if row[g.OI_NPRED] else (),
             )
         )
 
@@ -309,7 +294,7 @@ class Learner:
             cid = created_id.tolist()
             imagined: list[tuple[Prediction, ...]] = [()] * n
             for i in np.flatnonzero(out_i[:, g.OI_NPRED]).tolist():
-                imagined[i] = self._imagined(out_i[i], out_f[i])
+                imagined[i] = self._imagined(out_i[i].tolist(), out_f[i].tolist())
             return list(
                 map(
                     _new_update,
@@ -329,17 +314,17 @@ class Learner:
                 )
             )
 
-    def _imagined(self, row: np.ndarray, frow: np.ndarray) -> tuple[Prediction, ...]:
+    def _imagined(self, row: list[int], frow: list[float]) -> tuple[Prediction, ...]:
         mp = self.params.m_pub
         pi_, pf_ = g.OI_FIXED + 2 * mp, g.OF_FIXED + mp
         return tuple(
             self._prediction(
-                float(frow[pf_ + 2 * q]),
-                int(row[pi_ + 2 * q]),
-                float(frow[pf_ + 2 * q + 1]),
+                frow[pf_ + 2 * q],
+                row[pi_ + 2 * q],
+                frow[pf_ + 2 * q + 1],
                 bool(row[pi_ + 2 * q + 1]),
             )
-            for q in range(int(row[g.OI_NPRED]))
+            for q in range(row[g.OI_NPRED])
         )
 
     def _prediction(self, t: float, r: int, activity: float, kept: bool) -> Prediction:

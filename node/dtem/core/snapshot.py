@@ -2,7 +2,7 @@
 
 Layout (msgpack map)::
 
-    {"format": "dtem.map", "version": 1,
+    {"format": "dtem.map", "version": 2,
      "header": {"modality", "time", "params", "counts", "remote_modalities"},
      "body": <bin: msgpack map of named arrays and scalars>,
      "crc32": <crc32 of body>}
@@ -10,7 +10,9 @@ Layout (msgpack map)::
 Arrays in the body are ``{"dtype": str, "shape": [..], "data": <bin>}``
 (little-endian). The header can be read without the body
 (:func:`read_header`), e.g. to list maps. Only the live part of each array
-is stored; capacities are not part of the state.
+is stored; capacities are not part of the state, nor are the class blocks,
+which are rebuilt from the receptors' classes. Version 2 dropped the class
+linked list of version 1 (``RI_NEXT_CLS``).
 
 Errors: :class:`~.errors.SnapshotVersionError` for another format or
 version, :class:`~.errors.CorruptSnapshotError` for truncated or damaged bytes.
@@ -35,7 +37,7 @@ if TYPE_CHECKING:
 __all__ = ["FORMAT", "VERSION", "decode", "encode", "read_header"]
 
 FORMAT = "dtem.map"
-VERSION = 1
+VERSION = 2
 
 
 def _arr(a: np.ndarray) -> dict[str, Any]:
@@ -60,14 +62,11 @@ def _unarr(d: Any, name: str) -> np.ndarray:
 def encode(lrn: Learner) -> bytes:
     st = lrn._g
     nrec, hwm = st.n_receptors, int(st.gs[g.G_HWM])
-    live = np.nonzero(st.cls_tab[0] >= 0)[0]
-    used_cls = int(live[-1]) + 1 if live.size else 0
     arrays: dict[str, np.ndarray] = {
         "rf": st.rf[:, :nrec],
         "ri": st.ri[:, :nrec],
         "ef": st.ef[:, :hwm],
         "ei": st.ei[:, :hwm],
-        "cls_tab": st.cls_tab[:, :used_cls],
         "gs": st.gs,
         "gf": st.gf,
     }
@@ -150,9 +149,11 @@ def decode(data: bytes) -> Learner:
         st.ri = g._widen(arrays["ri"], g._doubled(64, max(nrec, 1)), -1)
         st.ef = g._widen(arrays["ef"], g._doubled(128, max(hwm, 1)), 0.0)
         st.ei = g._widen(arrays["ei"].astype(np.int32), g._doubled(128, max(hwm, 1)), -1)
-        st.cls_tab = g._widen(
-            arrays["cls_tab"], g._doubled(64, max(arrays["cls_tab"].shape[1], 1)), -1
-        )
+        classes = st.ri[g.RI_CLS, :nrec]
+        st.ensure(max_cls=int(classes.max(initial=0)))
+        st.members = np.full(g._doubled(256, 4 * nrec + 64), -1, dtype=np.int64)
+        if g.rebuild_members(st.ri, nrec, st.cls_tab, st.members) != int(st.gs[g.G_MEMBERS]):
+            raise CorruptSnapshotError("snapshot classes do not match its counts")
         if (
             st.gs.size != int(st.pi[g.PI_OFF_BUNDLE_N]) + params.max_modalities
             or st.gf.size != g.NGF
