@@ -1,8 +1,9 @@
 """Regression guard on the learner's quality with the default parameters.
 
 Replays the whole freiburg-079 log (about 5 s) with ``Params()`` and checks
-revisit recognition against what ``docs/results.md`` measured (AUC-PR 0.084,
-R@99P 0.012, 882 clusters for 1905 events), with a margin.
+revisit recognition against what ``docs/results.md`` measured (AUC-PR 0.131,
+R@99P 0.046, 668 clusters for 1573 events, 540 answered, 138 correct), with a
+margin.
 """
 
 from __future__ import annotations
@@ -45,5 +46,5 @@ def test_freiburg_recognition_with_defaults() -> None:
     # clusters recur: with the old defaults every scan founded its own
     assert st["clusters"] < 0.6 * len(events)
     assert s.answered > 400 and s.correct > 110
-    assert s.auc_pr > 0.07
-    assert s.r_at_99p > 0.005
+    assert s.auc_pr > 0.10
+    assert s.r_at_99p > 0.02

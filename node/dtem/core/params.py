@@ -79,8 +79,10 @@ def default_modalities() -> dict[str, ModalityParams]:
     All are range quantiles (rotation-invariant): sector means found a new
     cluster on almost every scan and never recur on a revisit.
     """
-    laser_clu = ClusteringParams(radius=0.07, eta_w=0.01, eta_n=0.001, hysteresis=0.1)
-    half_clu = laser_clu.model_copy(update={"radius": 0.057})  # 0.07·√(12/18)
+    # whole scan: radius 0.08 and hysteresis 0.4 (docs/results.md, "Hysteresis");
+    # the halves keep the settings they were measured with (radius 0.07·√(12/18))
+    laser_clu = ClusteringParams(radius=0.08, eta_w=0.01, eta_n=0.001, hysteresis=0.4)
+    half_clu = ClusteringParams(radius=0.057, eta_w=0.01, eta_n=0.001, hysteresis=0.1)
     return {
         "laser": ModalityParams(
             preprocess=PreprocessParams(kind="quantiles", bins=18, max_range=20.0, smooth=2),
