@@ -1,14 +1,16 @@
 """Regression guard on the learner's quality with the default parameters.
 
-Replays the whole freiburg-079 log (about 5 s) with ``Params()`` and checks
-revisit recognition against what ``docs/results.md`` measured (AUC-PR 0.131,
-R@99P 0.046, 668 clusters for 1573 events, 540 answered, 138 correct), with a
-margin.
+Replays freiburg-079 and intel (about 10 s) with ``Params()`` and checks the
+core issue's goal, which ``docs/results.md`` reports as met: dtem's AUC-PR and
+R@99P above both baselines on the same scans (freiburg 0.147 / 0.061 against
+0.122 / 0.021 and 0.136 / 0.033; intel 0.203 / 0.057 against 0.172 / 0.005 and
+0.108 / 0.023).
 """
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -16,6 +18,7 @@ from dtem.core import Params
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 LOG = DATA / "carmen" / "freiburg-079-corrected.log.gz"
+INTEL = DATA / "carmen" / "intel-corrected.log.gz"
 
 pytestmark = pytest.mark.skipif(not LOG.exists(), reason=f"shared log {LOG} is absent")
 
@@ -27,12 +30,15 @@ def test_default_modalities_are_set() -> None:
     assert p.modality("unknown") == p.default_modality
 
 
-def test_freiburg_recognition_with_defaults() -> None:
+def _replay_scored(log: Path, params: Params) -> tuple[Any, list[Any], dict[str, Any]]:
+    """Replay ``log`` in process; the learner, its events, and the scores of
+    dtem and both baselines on the same scans (as tools/results.py does)."""
+    import numpy as np
     from dtem.tools import evaluate as ev
     from dtem.tools.logs import load_scans
     from dtem.tools.replay import replay
 
-    learners, updates = replay(LOG, params=Params())
+    learners, updates = replay(log, params=params)
     events = [
         ev.Event(u.t, "laser",
                  tuple(ev.EventHypothesis(h.id, h.seq_id, h.activity, h.pose, h.sensors)
@@ -40,11 +46,41 @@ def test_freiburg_recognition_with_defaults() -> None:
                  u.receptors, u.pose, u.cls)
         for u in updates["laser"]
     ]  # fmt: skip
-    scans = load_scans(LOG)
-    s = ev.score_events(scans, events, truth=ev.ground_truth(scans))
-    st = learners["laser"].stats()
-    # clusters recur: with the old defaults every scan founded its own
-    assert st["clusters"] < 0.6 * len(events)
-    assert s.answered > 400 and s.correct > 110
-    assert s.auc_pr > 0.10
-    assert s.r_at_99p > 0.02
+    scans = load_scans(log)
+    truth = ev.ground_truth(scans)
+    scores = {"dtem": ev.score_events(scans, events, truth=truth, name="dtem")}
+    query = np.unique(ev.event_scan_indices(truth.t, events))
+    scores.update(ev.baseline_scores(scans, query, truth=truth))
+    return learners["laser"], updates["laser"], scores
+
+
+@pytest.mark.parametrize("log", [LOG, INTEL], ids=["freiburg-079", "intel"])
+def test_defaults_beat_both_baselines(log: Path) -> None:
+    """The core issue's goal: AUC-PR and R@99P above both baselines."""
+    if not log.exists():
+        pytest.skip(f"shared log {log} is absent")
+    lrn, updates, scores = _replay_scored(log, Params())
+    dtem = scores.pop("dtem")
+    assert len(scores) == 2
+    for name, base in scores.items():
+        assert dtem.auc_pr > base.auc_pr, (name, dtem, base)
+        assert dtem.r_at_99p > base.r_at_99p, (name, dtem, base)
+    # clusters recur: with the first defaults every scan founded its own
+    assert lrn.stats()["clusters"] < 0.8 * len(updates)
+
+
+def test_nearby_answers_only_answer() -> None:
+    """Nearby answers fill events that left no hypothesis and change nothing
+    in the map: the same replay without them learns the same graph."""
+    lrn, updates, scores = _replay_scored(LOG, Params())
+    off, updates_off, scores_off = _replay_scored(LOG, Params(nearby_clusters=0))
+    assert lrn.to_json() == off.to_json()
+    assert [u.created for u in updates] == [u.created for u in updates_off]
+    filled = [u for u, v in zip(updates, updates_off, strict=True) if not v.hypotheses]
+    assert filled and sum(1 for u in filled if u.hypotheses) > 0.8 * len(filled)
+    for u, v in zip(updates, updates_off, strict=True):
+        if v.hypotheses:
+            assert u.hypotheses == v.hypotheses  # recognised events answer as before
+    assert max(h.activity for u in filled for h in u.hypotheses) <= 1.0 / 2.0
+    assert scores["dtem"].answered > scores_off["dtem"].answered
+    assert scores["dtem"].auc_pr > scores_off["dtem"].auc_pr

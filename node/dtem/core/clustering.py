@@ -83,6 +83,39 @@ def _sq_dist(centres, i, y, bound):
 
 
 @kernel
+def _nearest(centres, n, y, exclude, bound, counts, out_k, out_d):
+    """The nearest centres within ``bound`` of ``y`` that have receptors
+    (``counts[i] > 0``), ``exclude`` left out: up to ``out_k.size`` of them,
+    nearest first, ties to the lower index. Returns how many."""
+    want = out_k.shape[0]
+    got = 0
+    worst = bound * bound  # squared distance a centre must not exceed
+    for i in range(n):
+        if i == exclude or i >= counts.shape[0] or counts[i] <= 0:
+            continue
+        d2 = _sq_dist(centres, i, y, worst)
+        if d2 > worst:
+            continue  # a partial sum already beyond: farther than every kept one
+        d = math.sqrt(d2)
+        j = got
+        while j > 0 and out_d[j - 1] > d:  # equal distances keep index order
+            j -= 1
+        if j >= want:
+            continue
+        last = min(got, want - 1)
+        while last > j:
+            out_k[last] = out_k[last - 1]
+            out_d[last] = out_d[last - 1]
+            last -= 1
+        out_k[j] = i
+        out_d[j] = d
+        got = min(got + 1, want)
+        if got == want:
+            worst = min(worst, out_d[want - 1] * out_d[want - 1])
+    return got
+
+
+@kernel
 def _cluster_step(
     centres, nbr_id, nbr_w, deg, mark, state, y, radius, eta_w, eta_n, link_decay, link_min, hyst
 ):
@@ -228,6 +261,19 @@ class Clusterer:
                 self._grow_centres()
             else:
                 self._grow_links()
+
+    def nearest(
+        self, y: F64, exclude: int, bound: float, counts: np.ndarray, want: int
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Up to ``want`` centres within ``bound`` of ``y`` whose class has
+        receptors (``counts``, per class), ``exclude`` left out, nearest
+        first: ``(centres, distances)``."""
+        out_k = np.empty(want, dtype=np.int64)
+        out_d = np.empty(want, dtype=np.float64)
+        if self.dim is None:
+            return out_k[:0], out_d[:0]
+        n = _nearest(self.centres, self.n_centres, y, exclude, bound, counts, out_k, out_d)
+        return out_k[:n], out_d[:n]
 
     def _grow_centres(self) -> None:
         cap = self.centres.shape[0] * 2

@@ -652,6 +652,57 @@ def feed_one_kernel(
 
 
 @kernel
+def nearby_kernel(
+    rf, ri, ef, ei, cls_tab, members, pf, pi, t, near_k, near_d, radius, damp, out_i, out_f
+):
+    """Nearby answers into an event's output row (see ``_Graph.nearby`` of the
+    reference): receptors of the clusters ``near_k`` at distances ``near_d``,
+    scored as if their class had fired at ``t``; the graph is only read."""
+    m_pub = pi[PI_MPUB]
+    nh = 0
+    for q in range(near_k.shape[0]):
+        k = near_k[q]
+        z = near_d[q] / radius
+        s = math.exp(-(z * z))
+        for j in range(cls_tab[CT_START, k], cls_tab[CT_START, k] + cls_tab[CT_COUNT, k]):
+            r = members[j]
+            m = 0.0
+            e = ri[RI_FIRST_IN, r]
+            while e >= 0:
+                src = ei[EI_SRC, e]
+                if ri[RI_MOD, src] < 0 and rf[RF_ALPHA, src] > 0.0:
+                    dz = ef[EF_TAU, e] * (t - rf[RF_T, src]) - ef[EF_DELTA, e]
+                    sig = ef[EF_SIGMA, e]
+                    x = (dz * dz) / (2.0 * sig * sig)
+                    if x <= _EXP_ZERO:
+                        a = rf[RF_ALPHA, src] * ef[EF_OMEGA, e] * math.exp(-x)
+                        if a > m:
+                            m = a
+                e = ei[EI_NEXT_IN, e]
+            alpha = (1.0 - math.exp(-s * (1.0 + pf[P_CA]) * (pf[P_EPS] + m))) / damp
+            # keep the best m_pub, by activity, then creation order
+            i = 0
+            while i < nh and (
+                out_f[OF_FIXED + i] > alpha
+                or (out_f[OF_FIXED + i] == alpha and out_i[OI_FIXED + i] < r)
+            ):
+                i += 1
+            if i >= m_pub:
+                continue
+            last = min(nh, m_pub - 1)
+            while last > i:
+                out_f[OF_FIXED + last] = out_f[OF_FIXED + last - 1]
+                out_i[OI_FIXED + last] = out_i[OI_FIXED + last - 1]
+                last -= 1
+            out_f[OF_FIXED + i] = alpha
+            out_i[OI_FIXED + i] = r
+            nh = min(nh + 1, m_pub)
+    for j in range(nh):
+        out_i[OI_FIXED + m_pub + j] = ri[RI_SENSORS, out_i[OI_FIXED + j]]
+    out_i[OI_NHYP] = nh
+
+
+@kernel
 def anticipate_kernel(rf, ri, ef, ei, gs, gf, pf, pi, now):
     """Imagine the scheduled event if it is due before ``now``."""
     xmax = np.zeros(max(pi[PI_MAXMODS], 1), dtype=np.float64)

@@ -105,10 +105,11 @@ class Learner:
         self.sample_dim = arr.size
         self.samples += 1
         self.last_time = tf
-        ev = self._clusterer.step(self._pre.push(v))
+        y = self._pre.push(v)
+        ev = self._clusterer.step(y)
         if ev is None:
             return None
-        return self._run_one(tf, ev[0], ev[1], pose)
+        return self._run_one(tf, ev[0], ev[1], pose, y)
 
     def feed_event(self, t: float, cls: int, similarity: float, pose: Pose | None = None) -> Update:
         """Feed one pre-computed event (a cluster transition)."""
@@ -116,11 +117,14 @@ class Learner:
         self.last_time = tf
         return self._run_one(tf, k, s, ps)
 
-    def _run_one(self, t: float, k: int, s: float, pose: Pose | None) -> Update:
+    def _run_one(
+        self, t: float, k: int, s: float, pose: Pose | None, y: np.ndarray | None = None
+    ) -> Update:
         """One event through preallocated one-row buffers (the per-call path).
 
         The kernel checks the room it needs and returns 0 when it lacks any;
-        only then does Python look at capacities.
+        only then does Python look at capacities. ``y``, the clustered vector
+        of a sample's event, allows nearby answers.
         """
         st = self._g
         xmax, pa, out_i, out_f = self._one
@@ -129,6 +133,8 @@ class Learner:
         has = 0 if pose is None else 1
         while not g.feed_one_kernel(*st.arrays(), xmax, pa, t, k, s, has, out_i, out_f):
             st.ensure(receptors=max(1, st.n_receptors), edges=st.edges_per_event() * 64, max_cls=k)
+        if y is not None and out_i[g.OI_NHYP] == 0 and self.params.nearby_clusters > 0:
+            self._nearby(y, k, t, out_i, out_f)
         row, frow = out_i.tolist(), out_f.tolist()
         created = row[g.OI_CREATED]
         if created >= 0:  # the kernel's new receptor: the next storage index
@@ -137,6 +143,21 @@ class Learner:
             self._rec_seq.append(int(st.ri[g.RI_SEQ, created]))
             self._rec_pose.append(pose)
         return self._update_one(t, k, s, pose, row, frow)
+
+    def _nearby(
+        self, y: np.ndarray, k: int, t: float, out_i: np.ndarray, out_f: np.ndarray
+    ) -> None:
+        """Nearby answers for an event that left no hypothesis (docs/algorithm.md)."""
+        p, st = self.params, self._g
+        radius = self._clusterer.p.radius
+        near_k, near_d = self._clusterer.nearest(
+            y, k, p.nearby_radii * radius, st.cls_tab[g.CT_COUNT], p.nearby_clusters
+        )
+        if near_k.size:
+            g.nearby_kernel(
+                st.rf, st.ri, st.ef, st.ei, st.cls_tab, st.members, st.pf, st.pi, t,
+                near_k, near_d, radius, p.nearby_damping, out_i, out_f,
+            )  # fmt: skip
 
     def _update_one(
         self, t: float, k: int, s: float, pose: Pose | None, row: list[int], frow: list[float]

@@ -79,13 +79,14 @@ def default_modalities() -> dict[str, ModalityParams]:
     All are range quantiles (rotation-invariant): sector means found a new
     cluster on almost every scan and never recur on a revisit.
     """
-    # whole scan: radius 0.08 and hysteresis 0.4 (docs/results.md, "Hysteresis");
-    # the halves keep the settings they were measured with (radius 0.07·√(12/18))
-    laser_clu = ClusteringParams(radius=0.08, eta_w=0.01, eta_n=0.001, hysteresis=0.4)
+    # whole scan: 36 quantiles smoothed over 3 scans, radius 0.089, hysteresis
+    # 0.2, measured with the nearby answers (docs/results.md); the halves keep
+    # the settings they were measured with (radius 0.07·√(12/18))
+    laser_clu = ClusteringParams(radius=0.089, eta_w=0.01, eta_n=0.001, hysteresis=0.2)
     half_clu = ClusteringParams(radius=0.057, eta_w=0.01, eta_n=0.001, hysteresis=0.1)
     return {
         "laser": ModalityParams(
-            preprocess=PreprocessParams(kind="quantiles", bins=18, max_range=20.0, smooth=2),
+            preprocess=PreprocessParams(kind="quantiles", bins=36, max_range=20.0, smooth=3),
             clustering=laser_clu,
         ),
         "laser_left": ModalityParams(
@@ -137,6 +138,15 @@ class Params(_Frozen):
     # hypotheses
     m_keep: int = Field(5, ge=1, le=64, description="M: hypotheses kept")
     m_pub: int = Field(3, ge=1, le=64, description="M_pub: hypotheses published")
+    # nearby answers (docs/algorithm.md): when a sample's event leaves no
+    # hypothesis, answer from the receptors of the nearest other clusters
+    nearby_clusters: int = Field(
+        10, ge=0, le=256, description="clusters with receptors asked for a nearby answer (0: off)"
+    )
+    nearby_radii: float = Field(
+        10.0, gt=0.0, description="nearby answers come from centres within this many radii"
+    )
+    nearby_damping: float = Field(2.0, ge=1.0, description="nearby answers' damping")
     # fusion
     kappa_x: float = Field(1.3, ge=0.0, description="maximal additive influence of cross edges")
     c_xd: float = Field(0.1, ge=0.0, le=1.0, description="inactive cross-edge decay")

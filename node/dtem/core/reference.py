@@ -75,6 +75,12 @@ class ReferenceClusterer:
             return None
         return self._emit(w, dist[w])
 
+    def nearest(self, y: F64, exclude: int, bound: float) -> list[tuple[int, float]]:
+        """``(centre, distance)`` of the centres within ``bound`` of ``y``,
+        ``exclude`` left out, nearest first (ties: the lower index)."""
+        dist = [(float(np.sqrt(np.sum((c - y) ** 2))), i) for i, c in enumerate(self.centres)]
+        return [(i, d) for d, i in sorted(dist) if d <= bound and i != exclude]
+
     def _emit(self, w: int, d: float) -> tuple[int, float] | None:
         if w == self.prev:
             return None
@@ -188,6 +194,44 @@ class _Graph:
         alpha = 1.0 - math.exp(-s * f * (1.0 + p.c_a) * (p.eps + m + x))
         sensors = 1 + sum(1 for v in xmax if v > p.alpha_low)
         return alpha, e_star, sensors
+
+    def nearby(
+        self, near: list[tuple[int, float]], t: float, radius: float
+    ) -> tuple[Hypothesis, ...]:
+        """Nearby answers (docs/algorithm.md) for an event that left none.
+
+        Over the nearest clusters that have receptors (at most
+        ``nearby_clusters``), each receptor is scored as if its class had fired
+        at ``t`` with that cluster's similarity ``exp(-(d/r)²)``: step 2's
+        activity from internal input edges, without firing energy or cross
+        input, divided by ``nearby_damping``. Reads the graph, changes nothing.
+        """
+        p = self.p
+        scored: list[tuple[float, int, _Receptor]] = []
+        asked = 0
+        for k, d in near:
+            recs = self.by_class.get(k)
+            if not recs:
+                continue
+            if asked == p.nearby_clusters:
+                break
+            asked += 1
+            z = d / radius
+            s = math.exp(-(z * z))
+            for r in recs:
+                m = 0.0
+                for e in r.ins:
+                    if e.src.mod >= 0 or e.src.alpha <= 0.0:
+                        continue
+                    dz = e.tau * (t - e.src.t) - e.delta
+                    a = e.src.alpha * e.omega * math.exp(-(dz * dz) / (2.0 * e.sigma * e.sigma))
+                    m = max(m, a)
+                alpha = (1.0 - math.exp(-s * (1.0 + p.c_a) * (p.eps + m))) / p.nearby_damping
+                scored.append((-alpha, r.index, r))
+        scored.sort(key=lambda x: (x[0], x[1]))
+        return tuple(
+            Hypothesis(r.id, r.seq_id, -na, r.pose, r.sensors) for na, _, r in scored[: p.m_pub]
+        )
 
     def _insert_act(self, r: _Receptor) -> None:
         i = 0
@@ -403,10 +447,16 @@ class ReferenceLearner:
         self.sample_dim = arr.size
         self.samples += 1
         self.last_time = t
-        ev = self._clusterer.step(self._pre.push(v))
+        y = self._pre.push(v)
+        ev = self._clusterer.step(y)
         if ev is None:
             return None
-        return self._event(t, ev[0], ev[1], pose)
+        upd = self._event(t, ev[0], ev[1], pose)
+        if not upd.hypotheses and self.params.nearby_clusters > 0:
+            radius = self._clusterer.p.radius
+            near = self._clusterer.nearest(y, ev[0], self.params.nearby_radii * radius)
+            upd = upd._replace(hypotheses=self._graph.nearby(near, t, radius))
+        return upd
 
     def feed_event(self, t: float, cls: int, similarity: float, pose: Pose | None = None) -> Update:
         t, cls, similarity, pose = check_event(t, cls, similarity, pose, self.last_time)
