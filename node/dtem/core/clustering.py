@@ -4,6 +4,14 @@ Storage is struct-of-arrays that grows by doubling: centres ``(cap, d)``,
 and a symmetric neighbour table (``nbr_id``, ``nbr_w`` of shape ``(cap, K)``,
 ``deg``) whose width ``K`` doubles when a centre runs out of slots.
 Same decisions as :class:`dtem.core.reference.ReferenceClusterer`.
+
+Searching the nearest centres, most are ruled out without reading them:
+``bsum`` holds each centre's sums over ``NB`` blocks of dimensions, and
+``Σ_b (Σ_b y − Σ_b c)² / n_b ≤ |y − c|²`` (Cauchy–Schwarz per block) is a
+lower bound that costs ``NB`` operations instead of ``d``. The sums are
+derived state, rebuilt on restore; a centre is skipped only when the bound
+clears the one to beat by a margin far above rounding, so the answers are
+those of the full search.
 """
 
 from __future__ import annotations
@@ -20,6 +28,13 @@ __all__ = ["Clusterer"]
 
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
+
+NB = 4
+"""Blocks of dimensions whose sums bound a centre's distance from below
+(``_lower_bound`` is written out for 4)."""
+_SAFE = 1.0 + 1e-9
+"""A centre is ruled out by its bound only beyond this factor: the sums carry
+rounding errors of order 1e-15, the margin is far above them."""
 
 NO_EVENT = 0
 EVENT = 1
@@ -48,6 +63,35 @@ def _drop_link(nbr_id, nbr_w, deg, a, b):
             nbr_w[a, j] = nbr_w[a, last]
             deg[a] = last
             return
+
+
+@kernel
+def _block_sums(x, out):
+    """Sums of ``x`` over the ``NB`` blocks (block ``b``: dims ``b·d//NB`` on),
+    each divided by the square root of its size (0 for an empty block)."""
+    d = x.shape[0]
+    for b in range(NB):
+        lo, hi = b * d // NB, (b + 1) * d // NB
+        acc = 0.0
+        for j in range(lo, hi):
+            acc += x[j]
+        out[b] = acc / math.sqrt(hi - lo) if hi > lo else 0.0
+
+
+@kernel
+def _lower_bound(bsum, i, ysum):
+    """A lower bound of the squared distance of centre ``i`` to ``y``."""
+    g0 = ysum[0] - bsum[i, 0]
+    g1 = ysum[1] - bsum[i, 1]
+    g2 = ysum[2] - bsum[i, 2]
+    g3 = ysum[3] - bsum[i, 3]
+    return (g0 * g0 + g1 * g1) + (g2 * g2 + g3 * g3)
+
+
+@kernel
+def rebuild_block_sums(centres, n, bsum):
+    for i in range(n):
+        _block_sums(centres[i], bsum[i])
 
 
 @kernel
@@ -83,15 +127,19 @@ def _sq_dist(centres, i, y, bound):
 
 
 @kernel
-def _nearest(centres, n, y, exclude, bound, counts, out_k, out_d):
+def _nearest(centres, bsum, n, y, exclude, bound, counts, out_k, out_d):
     """The nearest centres within ``bound`` of ``y`` that have receptors
     (``counts[i] > 0``), ``exclude`` left out: up to ``out_k.size`` of them,
     nearest first, ties to the lower index. Returns how many."""
     want = out_k.shape[0]
     got = 0
     worst = bound * bound  # squared distance a centre must not exceed
+    ysum = np.empty(NB)
+    _block_sums(y, ysum)
     for i in range(n):
         if i == exclude or i >= counts.shape[0] or counts[i] <= 0:
+            continue
+        if _lower_bound(bsum, i, ysum) > worst * _SAFE:
             continue
         d2 = _sq_dist(centres, i, y, worst)
         if d2 > worst:
@@ -117,8 +165,9 @@ def _nearest(centres, n, y, exclude, bound, counts, out_k, out_d):
 
 @kernel
 def _cluster_step(
-    centres, nbr_id, nbr_w, deg, mark, state, y, radius, eta_w, eta_n, link_decay, link_min, hyst
-):
+    centres, bsum, nbr_id, nbr_w, deg, mark, state, y, radius, eta_w, eta_n, link_decay,
+    link_min, hyst,
+):  # fmt: skip
     """One sample. ``state = [n_centres, prev_winner, visit stamp]``; ``mark``
     holds each centre's last visit stamp (scratch, not part of the state).
 
@@ -132,6 +181,7 @@ def _cluster_step(
         return GROW_CENTRES, -1, 0.0
     if n == 0:
         centres[0, :] = y
+        _block_sums(y, bsum[0])
         state[0] = 1
         state[1] = 0
         return EVENT, 0, 1.0
@@ -148,6 +198,8 @@ def _cluster_step(
     n_first = 0
     if prev >= 0:
         n_first = 1 + deg[prev]
+    ysum = np.empty(NB)
+    _block_sums(y, ysum)
     for q in range(n_first + n):
         if q < n_first:
             i = prev if q == 0 else nbr_id[prev, q - 1]
@@ -158,6 +210,8 @@ def _cluster_step(
             i = q - n_first
             if mark[i] == stamp:
                 continue
+            if _lower_bound(bsum, i, ysum) > second * _SAFE:
+                continue  # farther than the runner-up, whatever the rest says
         acc = _sq_dist(centres, i, y, second)
         if acc < best or (acc == best and i < w):
             second = best
@@ -174,6 +228,7 @@ def _cluster_step(
             return GROW_LINKS, -1, 0.0
         new = n
         centres[new, :] = y
+        bsum[new, :] = ysum
         _set_link(nbr_id, nbr_w, deg, w, new, 1.0)
         _set_link(nbr_id, nbr_w, deg, new, w, 1.0)
         state[0] = n + 1
@@ -186,10 +241,12 @@ def _cluster_step(
         d_prev = math.sqrt(_sq_dist(centres, prev, y, math.inf))
     for j in range(d):
         centres[w, j] = centres[w, j] + eta_w * (y[j] - centres[w, j])
+    _block_sums(centres[w], bsum[w])
     for q in range(deg[w]):
         nb = nbr_id[w, q]
         for j in range(d):
             centres[nb, j] = centres[nb, j] + eta_n * (y[j] - centres[nb, j])
+        _block_sums(centres[nb], bsum[nb])
     q = 0
     while q < deg[w]:
         nb = nbr_id[w, q]
@@ -221,6 +278,7 @@ class Clusterer:
         self.p = p
         self.dim = dim
         self.centres = np.zeros((16, dim or 1), dtype=np.float64)
+        self.bsum = np.zeros((16, NB), dtype=np.float64)  # derived: rebuilt on restore
         self.nbr_id = np.full((16, 4), -1, dtype=np.int64)
         self.nbr_w = np.zeros((16, 4), dtype=np.float64)
         self.deg = np.zeros(16, dtype=np.int64)
@@ -240,6 +298,7 @@ class Clusterer:
         while True:
             code, cls, sim = _cluster_step(
                 self.centres,
+                self.bsum,
                 self.nbr_id,
                 self.nbr_w,
                 self.deg,
@@ -272,12 +331,15 @@ class Clusterer:
         out_d = np.empty(want, dtype=np.float64)
         if self.dim is None:
             return out_k[:0], out_d[:0]
-        n = _nearest(self.centres, self.n_centres, y, exclude, bound, counts, out_k, out_d)
+        n = _nearest(
+            self.centres, self.bsum, self.n_centres, y, exclude, bound, counts, out_k, out_d
+        )
         return out_k[:n], out_d[:n]
 
     def _grow_centres(self) -> None:
         cap = self.centres.shape[0] * 2
         self.centres = _grown(self.centres, cap, 0.0)
+        self.bsum = _grown(self.bsum, cap, 0.0)
         self.nbr_id = _grown(self.nbr_id, cap, -1)
         self.nbr_w = _grown(self.nbr_w, cap, 0.0)
         self.deg = _grown(self.deg, cap, 0)
@@ -312,6 +374,8 @@ class Clusterer:
             return c
         cap = max(16, 1 << max(n, 1).bit_length())
         c.centres = _grown(np.asarray(a["centres"], dtype=np.float64).reshape(n, -1), cap, 0.0)
+        c.bsum = np.zeros((cap, NB), dtype=np.float64)
+        rebuild_block_sums(c.centres, n, c.bsum)
         c.nbr_id = _grown(np.asarray(a["nbr_id"], dtype=np.int64).reshape(n, -1), cap, -1)
         c.nbr_w = _grown(np.asarray(a["nbr_w"], dtype=np.float64).reshape(n, -1), cap, 0.0)
         c.deg = _grown(np.asarray(a["deg"], dtype=np.int64), cap, 0)

@@ -47,6 +47,17 @@ def check_pose(pose: object) -> Pose | None:
 def check_event(
     t: object, cls: object, similarity: object, pose: object, last: float | None
 ) -> tuple[float, int, float, Pose | None]:
+    if (  # the common case, plain floats and an int, in one test
+        type(t) is float
+        and type(cls) is int
+        and type(similarity) is float
+        and pose is None
+        and math.isfinite(t)
+        and (last is None or t >= last)
+        and 0 <= cls <= MAX_CLASS
+        and 0.0 <= similarity <= 1.0
+    ):
+        return t, cls, similarity, None
     tf = check_time(t, last)
     if isinstance(cls, bool) or not isinstance(cls, int):
         try:

@@ -73,6 +73,7 @@ class Learner:
         self._local_at: list[int] = []  # local receptor id -> storage index
         self._rec_seq: list[int] = []
         self._rec_pose: list[Pose | None] = []
+        self._nearby_on = self.params.nearby_clusters > 0
         self.sample_dim: int | None = None
         self.last_time: float | None = None
         self.samples = 0
@@ -133,12 +134,13 @@ class Learner:
         has = 0 if pose is None else 1
         while not g.feed_one_kernel(*st.arrays(), xmax, pa, t, k, s, has, out_i, out_f):
             st.ensure(receptors=max(1, st.n_receptors), edges=st.edges_per_event() * 64, max_cls=k)
-        if y is not None and out_i[g.OI_NHYP] == 0 and self.params.nearby_clusters > 0:
-            self._nearby(y, k, t, out_i, out_f)
         row, frow = out_i.tolist(), out_f.tolist()
+        if y is not None and row[g.OI_NHYP] == 0 and self._nearby_on:
+            self._nearby(y, k, t, out_i, out_f)
+            row, frow = out_i.tolist(), out_f.tolist()
         created = row[g.OI_CREATED]
         if created >= 0:  # the kernel's new receptor: the next storage index
-            self._rec_id.append(int(st.ri[g.RI_ID, created]))
+            self._rec_id.append(len(self._local_at))  # local ids are dense, in order
             self._local_at.append(created)
             self._rec_seq.append(int(st.ri[g.RI_SEQ, created]))
             self._rec_pose.append(pose)
@@ -167,9 +169,20 @@ class Learner:
         mp = self.params.m_pub
         rid, rseq, rpose = self._rec_id, self._rec_seq, self._rec_pose
         hi, hs, ha = g.OI_FIXED, g.OI_FIXED + mp, g.OF_FIXED
+        nh = row[g.OI_NHYP]
+        rows = row[hi : hi + nh]
         hyps = tuple(
-            _new_hypothesis((rid[r], rseq[r], frow[ha + j], rpose[r], row[hs + j]))
-            for j, r in enumerate(row[hi : hi + row[g.OI_NHYP]])
+            map(
+                _new_hypothesis,
+                zip(
+                    map(rid.__getitem__, rows),
+                    map(rseq.__getitem__, rows),
+                    frow[ha : ha + nh],
+                    map(rpose.__getitem__, rows),
+                    row[hs : hs + nh],
+                    strict=True,
+                ),
+            )
         )
         created = row[g.OI_CREATED]
         return _new_update(
