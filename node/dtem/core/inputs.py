@@ -35,6 +35,15 @@ def check_time(t: object, last: float | None) -> float:
 def check_pose(pose: object) -> Pose | None:
     if pose is None:
         return None
+    if type(pose) is tuple and len(pose) == 3:  # the common case, checked in one go
+        x, y, th = pose
+        if (
+            type(x) is float
+            and type(y) is float
+            and type(th) is float
+            and math.isfinite(x + y + th)
+        ):
+            return (x, y, th)
     try:
         x, y, th = (float(v) for v in pose)  # type: ignore[attr-defined]
     except (TypeError, ValueError) as exc:

@@ -41,6 +41,21 @@ def _quantiles(x: F64, max_range: float, levels: F64, out: F64) -> None:
         out[i] = res / max_range
 
 
+@kernel
+def _all_finite(x: F64) -> bool:
+    for v in x:  # noqa: SIM110 (a loop numba compiles to a tight scan)
+        if not math.isfinite(v):
+            return False
+    return True
+
+
+@kernel
+def _mean3(a: F64, b: F64, c: F64, out: F64) -> None:
+    """``(a + b + c) / 3`` elementwise, added in that order: numpy's floats."""
+    for j in range(out.size):
+        out[j] = ((a[j] + b[j]) + c[j]) / 3.0
+
+
 def check_sample(x: object, dim: int | None) -> F64:
     """Return ``x`` as a finite 1-D float64 array of length ``dim`` (if set).
 
@@ -57,7 +72,7 @@ def check_sample(x: object, dim: int | None) -> F64:
         raise InvalidSampleError(f"sample must be a non-empty 1-D array, got shape {arr.shape}")
     if dim is not None and arr.size != dim:
         raise InvalidSampleError(f"sample has {arr.size} values, this modality takes {dim}")
-    if not np.all(np.isfinite(arr)):
+    if not _all_finite(arr):  # np.all(np.isfinite(arr)) in a tenth of the time
         bad = int(np.count_nonzero(~np.isfinite(arr)))
         raise InvalidSampleError(f"sample has {bad} non-finite value(s) (NaN or inf)")
     return arr
@@ -79,8 +94,8 @@ class Preprocessor:
         p = self.params
         if p.kind == "none":
             return x / p.scale
-        r = np.clip(x, 0.0, p.max_range)
         if p.kind == "sectors":
+            r = np.clip(x, 0.0, p.max_range)
             edges = (np.arange(p.bins + 1) * r.size) // p.bins
             sums = np.add.reduceat(r, edges[:-1]) if r.size >= p.bins else None
             if sums is None:
@@ -97,12 +112,16 @@ class Preprocessor:
         self._window.append(v)
         if len(self._window) > self.params.smooth:
             self._window.pop(0)
+        out = np.empty_like(v)
+        if len(self._window) == 3:  # the laser default, in one call
+            _mean3(self._window[0], self._window[1], self._window[2], out)
+            return out
         # np.mean(window, axis=0) without its overhead: rows added in order,
         # then divided, which gives numpy's floats
         acc = self._window[0].copy()
         for w in self._window[1:]:
             acc += w
-        return acc / len(self._window)
+        return np.divide(acc, len(self._window), out=out)
 
     # snapshot support
     def state(self) -> list[F64]:
