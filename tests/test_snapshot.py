@@ -100,3 +100,34 @@ def test_unknown_format_or_version_is_rejected(snapshot: bytes, field: str, valu
 def test_garbage_is_rejected(data: object) -> None:
     with pytest.raises(SnapshotError):
         Learner.from_bytes(data)  # type: ignore[arg-type]
+
+
+def _v1_stream(n: int, seed: int):  # type: ignore[no-untyped-def]
+    """The stream tests/data/map-v1.msgpack was made from (400 events, seed 7)
+    by the build before format version 2 (commit e776506)."""
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    t = np.cumsum(rng.uniform(0.5, 1.5, n))
+    k = (np.arange(n) % 37 + rng.integers(0, 2, n)).astype(np.int64)
+    s = rng.uniform(0.8, 1.0, n)
+    pose = np.stack([np.arange(n) * 0.1, np.zeros(n), np.zeros(n)], axis=1)
+    return t, k, s, pose
+
+
+def test_version_1_snapshot_is_read_and_continues_exactly() -> None:
+    """A map saved before the class blocks (version 1, with the class linked
+    list) restores to the state the same stream builds now."""
+    from pathlib import Path
+
+    data = (Path(__file__).parent / "data" / "map-v1.msgpack").read_bytes()
+    assert msgpack.unpackb(data, raw=False)["version"] == 1
+    old = Learner.from_bytes(data)
+    fresh = Learner(old.params, modality="v1test")
+    fresh.feed_events(*_v1_stream(400, 7))
+    assert old.to_json() == fresh.to_json()
+    assert old.to_bytes() == fresh.to_bytes()
+    t, k, s, pose = _v1_stream(600, 8)
+    t = t + 1000.0
+    assert old.feed_events(t, k, s, pose) == fresh.feed_events(t, k, s, pose)
+    assert old.to_bytes() == fresh.to_bytes()

@@ -101,10 +101,27 @@ def bench_events(sizes: list[int], ref_max: int, window: int, repeats: int) -> l
             for i in range(n):
                 x.feed_event(tl[i], kl[i], sl[i])
 
+        def kernel_only() -> float:
+            """The event kernel alone on the same window, storage grown beforehand:
+            what feed_events costs without building its Update objects."""
+            rates = []
+            for _ in range(repeats):
+                st = Learner.from_bytes(snap)._g  # a diagnostic: reaches into the store
+                st.ensure(receptors=n, edges=st.edges_per_event() * n, max_cls=int(k.max()))
+                wi, wf = st.out_layout()
+                oi, of = np.empty((n, wi), dtype=np.int64), np.empty((n, wf))
+                pa, has = np.zeros((n, 3)), np.zeros(n, dtype=np.int64)
+                t0 = time.perf_counter()
+                done = g.feed_events_kernel(*st.arrays(), t, k, s, pa, has, oi, of)
+                rates.append(n / (time.perf_counter() - t0))
+                assert done == n, (done, n)
+            return statistics.median(rates)
+
         restore = lambda: Learner.from_bytes(snap)  # noqa: E731
         row["window_events"] = n
         row["numba_batch_events_per_s"] = timed(lambda x: x.feed_events(t, k, s), restore)
         row["numba_per_call_events_per_s"] = timed(per_call, restore)
+        row["numba_kernel_only_events_per_s"] = kernel_only()
         if size <= ref_max:
             log(f"events: reference at {size} receptors")
             ref, _ = grown(ReferenceLearner, size)

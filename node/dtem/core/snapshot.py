@@ -12,7 +12,8 @@ Arrays in the body are ``{"dtype": str, "shape": [..], "data": <bin>}``
 (:func:`read_header`), e.g. to list maps. Only the live part of each array
 is stored; capacities are not part of the state, nor are the class blocks,
 which are rebuilt from the receptors' classes. Version 2 dropped the class
-linked list of version 1 (``RI_NEXT_CLS``).
+linked list of version 1 (``RI_NEXT_CLS``, receptor row 9, and ``cls_tab``);
+version 1 snapshots are still read.
 
 Errors: :class:`~.errors.SnapshotVersionError` for another format or
 version, :class:`~.errors.CorruptSnapshotError` for truncated or damaged bytes.
@@ -38,6 +39,8 @@ __all__ = ["FORMAT", "VERSION", "decode", "encode", "read_header"]
 
 FORMAT = "dtem.map"
 VERSION = 2
+READABLE = (1, 2)
+_V1_RI_NEXT_CLS = 9
 
 
 def _arr(a: np.ndarray) -> dict[str, Any]:
@@ -112,10 +115,10 @@ def _outer(data: bytes) -> dict[str, Any]:
     if not isinstance(doc, dict) or doc.get("format") != FORMAT:
         got = doc.get("format") if isinstance(doc, dict) else type(doc).__name__
         raise SnapshotVersionError(f"not a dtem map snapshot (format {got!r})")
-    if doc.get("version") != VERSION:
+    if doc.get("version") not in READABLE:
         raise SnapshotVersionError(
             f"snapshot version {doc.get('version')!r} is not readable by this build "
-            f"(reads version {VERSION})"
+            f"(reads versions {', '.join(map(str, READABLE))})"
         )
     if not isinstance(doc.get("header"), dict) or not isinstance(doc.get("body"), bytes):
         raise CorruptSnapshotError("snapshot lacks its header or body")
@@ -139,6 +142,8 @@ def decode(data: bytes) -> Learner:
         params = Params.model_validate(header["params"])
         state = msgpack.unpackb(body, raw=False, strict_map_key=False)
         arrays = {k: _unarr(v, k) for k, v in state["arrays"].items()}
+        if doc["version"] == 1:
+            arrays["ri"] = np.delete(arrays["ri"], _V1_RI_NEXT_CLS, axis=0)
         lrn = Learner(params, modality=str(header["modality"]))
         st = lrn._g
         nrec = arrays["rf"].shape[1]
@@ -152,7 +157,10 @@ def decode(data: bytes) -> Learner:
         classes = st.ri[g.RI_CLS, :nrec]
         st.ensure(max_cls=int(classes.max(initial=0)))
         st.members = np.full(g._doubled(256, 4 * nrec + 64), -1, dtype=np.int64)
-        if g.rebuild_members(st.ri, nrec, st.cls_tab, st.members) != int(st.gs[g.G_MEMBERS]):
+        used = g.rebuild_members(st.ri, nrec, st.cls_tab, st.members)
+        if doc["version"] == 1:
+            st.gs[g.G_MEMBERS] = used  # unused slot in version 1
+        elif used != int(st.gs[g.G_MEMBERS]):
             raise CorruptSnapshotError("snapshot classes do not match its counts")
         if (
             st.gs.size != int(st.pi[g.PI_OFF_BUNDLE_N]) + params.max_modalities
