@@ -11,9 +11,12 @@ Measures, on this machine and in this run:
   Zenoh without loss (windowed feeding in ``Samples`` batches, 90-beam
   scans), checked by its status (every sample processed, none rejected or
   dropped);
-- ``latency``: from a sample's publication to the resulting activity list
-  arriving back in this process (p50, p99), next to the learner's own step
-  time measured in process on the same samples.
+- ``latency`` and ``latency_back_to_back``: from a sample's publication to
+  the resulting activity list arriving back in this process (p50, p99), one
+  sample at a time, paced (a sample every few ms: sleeping processes) and
+  back to back (the next sample as soon as the node has processed the last);
+  next to the learner's own step time measured in process on the same
+  samples, and compared with the raw one-way latency of the same pace.
 """
 
 from __future__ import annotations
@@ -83,7 +86,7 @@ def role_sub(port: int) -> None:
     s.put("bench/count", json.dumps({"n": count[0], "dt": count[2] - count[1]}).encode())
     time.sleep(0.2)  # let the report leave before the session closes
     del subs, tok
-    s.close()
+    s.close()  # type: ignore[no-untyped-call]
 
 
 # ------------------------------------------------------------------ measurements
@@ -102,7 +105,7 @@ def scans90(log: Path, n: int) -> list[tuple[float, np.ndarray, Any]]:
             (s.t, np.asarray(s.ranges)[::4].astype(np.float32), s.pose)
             for s in itertools.islice(it, 4791)
         ]
-        it.close()  # type: ignore[attr-defined]
+        it.close()
         gc.collect()
     # repeat the log with increasing time to reach n samples
     out = []
@@ -127,14 +130,14 @@ def bench_raw(tp: Any, port: int, payload: bytes, n: int, pings: int) -> dict[st
     try:
         assert alive.wait(60), "raw subscriber did not come up"
         pub = s.declare_publisher("bench/raw", congestion_control=zenoh.CongestionControl.BLOCK)
-        while not pub.matching_status.matching:  # type: ignore[attr-defined]
+        while not pub.matching_status.matching:
             time.sleep(0.01)
         report: queue.SimpleQueue[bytes] = queue.SimpleQueue()
         rep = s.declare_subscriber("bench/count", lambda smp: report.put(smp.payload.to_bytes()))
         pongs: queue.SimpleQueue[float] = queue.SimpleQueue()
         pong = s.declare_subscriber("bench/pong", lambda smp: pongs.put(time.perf_counter()))
         ping = s.declare_publisher("bench/ping")
-        while not ping.matching_status.matching:  # type: ignore[attr-defined]
+        while not ping.matching_status.matching:
             time.sleep(0.01)
         rtts = []
         for i in range(pings + 20):
@@ -226,33 +229,59 @@ def bench_node(tp: Any, mesh: str, samples: list[Any]) -> dict[str, Any]:
     }
 
 
-def bench_latency(tp: Any, mesh: str, samples: list[Any], n: int) -> dict[str, Any]:
+def bench_latency(tp: Any, mesh: str, samples: list[Any], n: int, paced: bool) -> dict[str, Any]:
+    """Sample publication → activity list arriving here, one sample at a time.
+
+    ``paced``: after each sample wait up to ``PACE`` for its list (most samples
+    make none), so the processes sleep between samples, as beside a live
+    sensor. Otherwise (back to back) the next sample goes as soon as the node
+    reports the last one processed (its progress message), so the processes
+    stay awake, as in the raw back-to-back ping-pong.
+    """
     from dtem import schemas as w
     from dtem.mesh import keys
 
-    arrivals: queue.SimpleQueue[tuple[float, bytes]] = queue.SimpleQueue()
-    sub = tp.subscribe(
-        keys.activity(mesh, "bench"), lambda s: arrivals.put((time.perf_counter(), s.payload))
-    )
+    arrived: list[tuple[float, bytes]] = []  # appended by Zenoh's callback thread
+    got = threading.Event()
+    done: queue.SimpleQueue[int] = queue.SimpleQueue()
+
+    def on_list(s: Any) -> None:
+        arrived.append((time.perf_counter(), s.payload))
+        got.set()
+
+    def on_progress(s: Any) -> None:
+        p = w.decode(s.payload, (w.Progress,))
+        if p.seq is not None:
+            done.put(p.seq)
+
+    sub = tp.subscribe(keys.activity(mesh, "bench"), on_list)
+    psub = None if paced else tp.subscribe(keys.progress(mesh, "bench"), on_progress)
     pub = tp.publisher(keys.samples(mesh, "bench"), express=True)  # a live sensor: no batching
-    lat = []
-    t_base = samples[-1][0] + 10.0
+    t_base = samples[-1][0] + 10.0 + (0.0 if paced else 1e6)
+    seq0 = 10**9 if paced else 2 * 10**9  # above the windowed run's numbering
     sent: dict[float, float] = {}
     for i in range(n):
         _, x, pose = samples[i % len(samples)]
         ts = t_base + i * 0.25
+        got.clear()
         sent[ts] = time.perf_counter()
-        pub.put(w.encode(w.Sample(t=ts, x=x, pose=pose)))
-        # one at a time: wait briefly for a list, if this sample makes an event
-        try:
-            t_arr, payload = arrivals.get(timeout=PACE)
-        except queue.Empty:
-            continue
+        pub.put(w.encode(w.Sample(t=ts, x=x, pose=pose, seq=seq0 + i)))
+        if paced:
+            got.wait(PACE)  # a list comes only if this sample makes an event
+        else:
+            while done.get(timeout=5.0) < seq0 + i:
+                pass
+    got.wait(0.05)  # a last list in flight
+    sub.close()
+    if psub is not None:
+        psub.close()
+    lat = []
+    for t_arr, payload in list(arrived):
         msg = w.decode(payload, (w.ActivityList,))
         if msg.t in sent:
             lat.append(t_arr - sent[msg.t])
-    sub.close()
     return {
+        "mode": "paced" if paced else "back_to_back",
         "samples": n,
         "events": len(lat),
         "p50_us": pct(lat, 50) * 1e6,
@@ -265,7 +294,8 @@ def learner_step(samples: list[Any]) -> dict[str, Any]:
     from dtem.core import Learner, Params
 
     lrn = Learner(Params.model_validate(PARAMS), modality="bench")
-    times, ev_times = [], []
+    times: list[float] = []
+    ev_times: list[float] = []
     for t, x, pose in samples:
         t0 = time.perf_counter()
         u = lrn.feed_sample(t, x, pose)
@@ -326,7 +356,10 @@ def main(argv: list[str] | None = None) -> int:
             try:
                 assert up.wait(60), "node did not come up"
                 out["node"] = bench_node(tp, mesh, samples)
-                out["latency"] = bench_latency(tp, mesh, samples, a.latency)
+                out["latency"] = bench_latency(tp, mesh, samples, a.latency, paced=True)
+                out["latency_back_to_back"] = bench_latency(
+                    tp, mesh, samples, a.latency, paced=False
+                )
             finally:
                 node.terminate()
                 node.wait(60)
@@ -335,14 +368,15 @@ def main(argv: list[str] | None = None) -> int:
         tp.close()
     out["learner"] = step
     lat = out["latency"]["p50_us"]
+    lat_b2b = out["latency_back_to_back"]["p50_us"]
     bound = 2 * out["raw"]["one_way_p50_us"] + step["event_step_p50_us"]
     paced_bound = 2 * out["raw"]["paced_one_way_p50_us"] + step["event_step_p50_us"]
     out["targets"] = {
         "node_samples_per_s>=20000": out["node"]["samples_per_s"] >= 20_000,
-        "latency_p50<=2*raw_one_way+step": lat <= bound,
+        # each latency against the raw one-way measured in the same conditions
+        "back_to_back_latency_p50<=2*raw_one_way+step": lat_b2b <= bound,
         "bound_us": bound,
-        # the same bound with the raw latency measured at the latency test's pace
-        "latency_p50<=2*raw_paced_one_way+step": lat <= paced_bound,
+        "paced_latency_p50<=2*raw_paced_one_way+step": lat <= paced_bound,
         "paced_bound_us": paced_bound,
     }
     json.dump(out, sys.stdout, indent=2)
