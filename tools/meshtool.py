@@ -74,7 +74,12 @@ def live_nodes(transport: Any, mesh: str, timeout: float) -> dict[str, set[str]]
     from dtem.mesh import keys
 
     seen = threading.Event()
-    handle = transport.watch(keys.nodes_all(mesh), lambda key, alive: alive and seen.set())
+
+    def on_token(_key: str, alive: bool) -> None:
+        if alive:
+            seen.set()
+
+    handle = transport.watch(keys.nodes_all(mesh), on_token)
     try:
         if not seen.wait(timeout):
             return {}

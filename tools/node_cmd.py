@@ -84,10 +84,14 @@ def run(args: argparse.Namespace) -> int:
     if args.reference:
         from dtem.core.reference import ReferenceLearner
 
+        # typed Any, not LearnerLike: ReferenceLearner has no to_graphml, so it does
+        # not satisfy the protocol (a "graphml" map query on such a node fails)
         def factory(p: Any, m: str) -> Any:
             return ReferenceLearner(p, modality=m)
 
-        loader = ReferenceLearner.from_bytes
+        def loader(data: bytes) -> Any:
+            return ReferenceLearner.from_bytes(data)
+
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())

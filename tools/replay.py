@@ -142,7 +142,8 @@ def run(args: argparse.Namespace) -> int:
         from dtem.tools.publish import DEFAULT_MODALITIES, run_publish
 
         args.modalities = args.modalities or ",".join(DEFAULT_MODALITIES)
-        return run_publish(args)
+        # mypy cannot follow the editable dtem.tools mapping: the import is Any to it
+        return int(run_publish(args))
     from dtem.core import Params
 
     params = Params.from_file(args.params) if args.params else None

@@ -410,7 +410,7 @@ def _incidence(
     """Cosine between each ray and the normal of the face by which it entered the
     hit cell ``(r1, c1)`` from the free cell ``(r0, c0)`` of its previous sample."""
     col_changed, row_changed = c1 != c0, r1 != r0
-    out = np.where(col_changed, np.abs(c), np.abs(s))
+    out: np.ndarray = np.where(col_changed, np.abs(c), np.abs(s))
     both = np.flatnonzero(col_changed & row_changed)
     if both.size:
         sc = world.scale

@@ -51,7 +51,8 @@ def main(argv: list[str] | None = None) -> int:
     """``python -m dtem.tools.store_cmd ARGS``: the command without the CLI tree."""
     from dtem.tools.node_cmd import standalone
 
-    return standalone(register, "store", argv)
+    # mypy cannot follow the editable dtem.tools mapping: the import is Any to it
+    return int(standalone(register, "store", argv))
 
 
 if __name__ == "__main__":

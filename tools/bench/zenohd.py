@@ -130,18 +130,25 @@ def worker(args: argparse.Namespace) -> int:
                 "mb_s": got["bytes"] / span / 1e6 if span > 0 else None,
             }
         )
-        sub.undeclare()
-        s.close()
+        sub.undeclare()  # type: ignore[no-untyped-call]
+        s.close()  # type: ignore[no-untyped-call]
         return 0
 
     # the publisher
     pub = s.declare_publisher(lists, congestion_control=zenoh.CongestionControl.BLOCK)
     matched = threading.Event()
-    listener = pub.declare_matching_listener(lambda st: st.matching and matched.set())
-    if not (pub.matching_status.matching or matched.wait(30)):
+
+    def on_status(st: zenoh.MatchingStatus) -> None:
+        if st.matching:
+            matched.set()
+
+    listener = pub.declare_matching_listener(on_status)
+    # the stubs type matching_status as bool; zenoh 1.10 returns a MatchingStatus
+    status: Any = pub.matching_status
+    if not (status.matching or matched.wait(30)):
         out({"ev": "error", "error": "no subscriber matched"})
         return 1
-    listener.undeclare()
+    listener.undeclare()  # type: ignore[no-untyped-call]
     pongs: queue.SimpleQueue[float] = queue.SimpleQueue()
     esub = s.declare_subscriber(echo, lambda _s: pongs.put(time.monotonic()))
     rtt: list[float] = []
@@ -168,9 +175,9 @@ def worker(args: argparse.Namespace) -> int:
         pub.put(m)
     sent_s = time.monotonic() - t0
     out({"ev": "sent", "rtt_us": rtt, "lost_pings": lost_pings, "size": size, "send_s": sent_s})
-    esub.undeclare()
-    pub.undeclare()
-    s.close()
+    esub.undeclare()  # type: ignore[no-untyped-call]
+    pub.undeclare()  # type: ignore[no-untyped-call]
+    s.close()  # type: ignore[no-untyped-call]
     return 0
 
 

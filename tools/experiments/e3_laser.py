@@ -37,7 +37,7 @@ def run(
 
     be = backend or InProcess()
     params = params_for(["laser"])
-    rows = []
+    rows: list[dict[str, Any]] = []
     curves = {}
     for name in LOGS:
         path = log_path(name)

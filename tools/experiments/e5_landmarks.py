@@ -130,7 +130,7 @@ def run(full: bool = False, out: Path | None = None, *, backend: Any = None) -> 
         steps.append((ts, smp, pose))
     from dtem.core.fusion import run_fused
 
-    ups = run_fused({"laser": probe, "landmarks": marks}, steps)  # type: ignore[dict-item]
+    ups = run_fused({"laser": probe, "landmarks": marks}, steps)
     rid_cls = {u.created: u.cls for u in ups["landmarks"] if u.created is not None}
 
     at = np.array([a[0] for a in probe.attached])

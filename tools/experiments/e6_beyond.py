@@ -98,7 +98,9 @@ def score_span(
         score[a] = top.activity
         pose[a] = top.pose if top.pose is not None else truth.poses[q[c]]
     correct = truth.at_pose(q[sel], pose)
-    return precision_recall("dtem", score, correct, truth.is_revisit(q[sel]), recent).summary()
+    pr = precision_recall("dtem", score, correct, truth.is_revisit(q[sel]), recent)
+    summary: dict[str, Any] = pr.summary()
+    return summary
 
 
 # -- (a) kidnap ----------------------------------------------------------------------
