@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import networkx as nx
+import pytest
 
 from dtem.core import Learner, RemoteHypothesis
 from dtem.core.reference import ReferenceLearner
@@ -18,8 +19,10 @@ def build(cls: type):  # type: ignore[no-untyped-def]
     return lrn
 
 
-def test_graphml_loads_in_networkx() -> None:
-    lrn = build(Learner)
+@pytest.mark.parametrize("cls", [Learner, ReferenceLearner], ids=["numba", "reference"])
+def test_graphml_loads_in_networkx(cls: type) -> None:
+    """Both learners write GraphML (``dtem node --reference`` serves it too)."""
+    lrn = build(cls)
     st = lrn.stats()
     g = nx.read_graphml(__import__("io").BytesIO(lrn.to_graphml().encode()))
     assert g.number_of_nodes() == st["receptors"] + st["mirrors"]

@@ -63,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
     import sys
 
     from dtem.core import Params
-    from dtem.mesh.node import MapperNode, NodeConfig
+    from dtem.mesh.node import LearnerLike, MapperNode, NodeConfig
     from dtem.mesh.session import open_session, options_from_args
     from dtem.mesh.transport import ZenohTransport
 
@@ -84,12 +84,10 @@ def run(args: argparse.Namespace) -> int:
     if args.reference:
         from dtem.core.reference import ReferenceLearner
 
-        # typed Any, not LearnerLike: ReferenceLearner has no to_graphml, so it does
-        # not satisfy the protocol (a "graphml" map query on such a node fails)
-        def factory(p: Any, m: str) -> Any:
+        def factory(p: Any, m: str) -> LearnerLike:
             return ReferenceLearner(p, modality=m)
 
-        def loader(data: bytes) -> Any:
+        def loader(data: bytes) -> LearnerLike:
             return ReferenceLearner.from_bytes(data)
 
     stop = threading.Event()

@@ -14,7 +14,7 @@ from . import graph as g
 if TYPE_CHECKING:
     from .learner import Learner
 
-__all__ = ["map_graphml", "map_json"]
+__all__ = ["graphml_of", "map_graphml", "map_json"]
 
 
 def _node_key(lrn: Learner, i: int, mods: list[str]) -> str:
@@ -104,7 +104,11 @@ _EDGE_KEYS = (
 
 def map_graphml(lrn: Learner) -> str:
     """The map as a GraphML document (directed multigraph)."""
-    m = map_json(lrn)
+    return graphml_of(map_json(lrn))
+
+
+def graphml_of(m: dict[str, Any]) -> str:
+    """GraphML of a map in the format of :func:`map_json` (either learner's)."""
     out = [
         '<?xml version="1.0" encoding="UTF-8"?>',
         '<graphml xmlns="http://graphml.graphdrawing.org/xmlns">',

@@ -12,6 +12,7 @@ import math
 import pickle
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -531,7 +532,13 @@ class ReferenceLearner:
             "samples": self.samples,
         }
 
-    def to_json(self) -> dict[str, object]:
+    def to_graphml(self) -> str:
+        """The map as GraphML, as :meth:`dtem.core.Learner.to_graphml` writes it."""
+        from .export import graphml_of
+
+        return graphml_of(self.to_json())
+
+    def to_json(self) -> dict[str, Any]:
         """The map in the format of :func:`dtem.core.export.map_json`."""
         g = self._graph
         mods = sorted(self._remote_index, key=self._remote_index.__getitem__)
