@@ -542,6 +542,8 @@ def start_viewer(*, web: bool) -> tuple[subprocess.Popen[bytes], str, str | None
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         _wait_port(grpc, proc, 30.0)
+        if http is not None:  # the page URL is handed out: it must answer already
+            _wait_port(http, proc, 30.0)
     except BaseException:
         proc.terminate()
         proc.wait(10)
