@@ -74,6 +74,7 @@ class Learner:
         self._rec_seq: list[int] = []
         self._rec_pose: list[Pose | None] = []
         self._nearby_on = self.params.nearby_clusters > 0
+        self._m_pub = self.params.m_pub
         self.sample_dim: int | None = None
         self.last_time: float | None = None
         self.samples = 0
@@ -125,7 +126,8 @@ class Learner:
 
         The kernel checks the room it needs and returns 0 when it lacks any;
         only then does Python look at capacities. ``y``, the clustered vector
-        of a sample's event, allows nearby answers.
+        of a sample's event, allows nearby answers. The Update is built here,
+        in one frame: at ~10 µs a call, every Python call counts.
         """
         st = self._g
         xmax, pa, out_i, out_f = self._one
@@ -138,13 +140,32 @@ class Learner:
         if y is not None and row[g.OI_NHYP] == 0 and self._nearby_on:
             self._nearby(y, k, t, out_i, out_f)
             row, frow = out_i.tolist(), out_f.tolist()
+        rid, rseq, rpose = self._rec_id, self._rec_seq, self._rec_pose
         created = row[g.OI_CREATED]
         if created >= 0:  # the kernel's new receptor: the next storage index
-            self._rec_id.append(len(self._local_at))  # local ids are dense, in order
+            rid.append(len(self._local_at))  # local ids are dense, in order
             self._local_at.append(created)
-            self._rec_seq.append(int(st.ri[g.RI_SEQ, created]))
-            self._rec_pose.append(pose)
-        return self._update_one(t, k, s, pose, row, frow)
+            rseq.append(int(st.ri[g.RI_SEQ, created]))
+            rpose.append(pose)
+        hi, hs, ha = g.OI_FIXED, g.OI_FIXED + self._m_pub, g.OF_FIXED
+        hyps = []
+        for j in range(row[g.OI_NHYP]):
+            r = row[hi + j]
+            hyps.append(_new_hypothesis((rid[r], rseq[r], frow[ha + j], rpose[r], row[hs + j])))
+        return _new_update(
+            (
+                t,
+                k,
+                s,
+                pose,
+                tuple(hyps),
+                frow[g.OF_H],
+                None if created < 0 else rid[created],
+                row[g.OI_RECEPTORS],
+                row[g.OI_EDGES],
+                self._imagined(row, frow) if row[g.OI_NPRED] else (),
+            )
+        )
 
     def _nearby(
         self, y: np.ndarray, k: int, t: float, out_i: np.ndarray, out_f: np.ndarray
@@ -160,45 +181,6 @@ class Learner:
                 st.rf, st.ri, st.ef, st.ei, st.cls_tab, st.members, st.pf, st.pi, t,
                 near_k, near_d, radius, p.nearby_damping, out_i, out_f,
             )  # fmt: skip
-
-    def _update_one(
-        self, t: float, k: int, s: float, pose: Pose | None, row: list[int], frow: list[float]
-    ) -> Update:
-        """One output row as an Update: plain indexing, cheaper than the
-        column-wise batch path for a single event."""
-        mp = self.params.m_pub
-        rid, rseq, rpose = self._rec_id, self._rec_seq, self._rec_pose
-        hi, hs, ha = g.OI_FIXED, g.OI_FIXED + mp, g.OF_FIXED
-        nh = row[g.OI_NHYP]
-        rows = row[hi : hi + nh]
-        hyps = tuple(
-            map(
-                _new_hypothesis,
-                zip(
-                    map(rid.__getitem__, rows),
-                    map(rseq.__getitem__, rows),
-                    frow[ha : ha + nh],
-                    map(rpose.__getitem__, rows),
-                    row[hs : hs + nh],
-                    strict=True,
-                ),
-            )
-        )
-        created = row[g.OI_CREATED]
-        return _new_update(
-            (
-                t,
-                k,
-                s,
-                pose,
-                hyps,
-                frow[g.OF_H],
-                None if created < 0 else rid[created],
-                row[g.OI_RECEPTORS],
-                row[g.OI_EDGES],
-                self._imagined(row, frow) if row[g.OI_NPRED] else (),
-            )
-        )
 
     def feed_events(
         self, t: object, cls: object, similarity: object, pose: object = None
