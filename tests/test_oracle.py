@@ -96,7 +96,7 @@ def test_real_log_two_fused_halves() -> None:
     p = Params(default_modality={"preprocess": pp, "clustering": {"radius": 0.08}})
     fast = {m: Learner(p, modality=m) for m in ("left", "right")}
     ref = {m: ReferenceLearner(p, modality=m) for m in ("left", "right")}
-    n_events = 0
+    n_events = nearby = 0
     for i, scan in enumerate(islice(read_scans(FREIBURG), 1500)):
         half = scan.ranges.size // 2
         ups = {}
@@ -107,6 +107,8 @@ def test_real_log_two_fused_halves() -> None:
             )
             assert_same(u, v, (m, i))
             ups[m] = (u, v)
+            # only nearby answers publish below alpha_low (ACT holds none)
+            nearby += u is not None and any(h.activity <= p.alpha_low for h in u.hypotheses)
         for m, other in (("left", "right"), ("right", "left")):
             u, v = ups[m]
             if u is not None and v is not None:
@@ -114,6 +116,7 @@ def test_real_log_two_fused_halves() -> None:
                 fast[other].feed_remote(m, u.hypotheses, t=u.t)
                 ref[other].feed_remote(m, v.hypotheses, t=v.t)
     assert n_events > 300
+    assert nearby > 50  # both learners' nearby answers were compared too
     for m in fast:
         assert fast[m].stats() == ref[m].stats()
         assert fast[m].stats()["cross_edges"] > 0
