@@ -50,10 +50,16 @@ def _all_finite(x: F64) -> bool:
 
 
 @kernel
-def _mean3(a: F64, b: F64, c: F64, out: F64) -> None:
-    """``(a + b + c) / 3`` elementwise, added in that order: numpy's floats."""
+def _window_mean(rows: F64, oldest: int, n: int, out: F64) -> None:
+    """Mean of the ``n`` rows of the ring buffer ``rows`` from ``oldest`` on,
+    added oldest first and then divided: the floats of ``np.mean(window, 0)``
+    computed that way, without numpy's per-call overhead."""
+    cap = rows.shape[0]
     for j in range(out.size):
-        out[j] = ((a[j] + b[j]) + c[j]) / 3.0
+        acc = rows[oldest, j]
+        for q in range(1, n):
+            acc += rows[(oldest + q) % cap, j]
+        out[j] = acc / n
 
 
 def check_sample(x: object, dim: int | None) -> F64:
@@ -83,7 +89,10 @@ class Preprocessor:
 
     def __init__(self, params: PreprocessParams) -> None:
         self.params = params
-        self._window: list[F64] = []
+        # the smoothing window: a ring buffer of the last `smooth` vectors
+        self._rows = np.zeros((0, 0))
+        self._oldest = 0
+        self._n = 0
         self._levels = np.linspace(0.0, 1.0, params.bins)
 
     def out_dim(self, in_dim: int) -> int:
@@ -107,25 +116,28 @@ class Preprocessor:
 
     def push(self, v: F64) -> F64:
         """Add ``v`` to the smoothing window and return the smoothed vector."""
-        if self.params.smooth <= 1:
+        cap = self.params.smooth
+        if cap <= 1:
             return v
-        self._window.append(v)
-        if len(self._window) > self.params.smooth:
-            self._window.pop(0)
+        if self._rows.shape != (cap, v.size):
+            self._rows, self._oldest, self._n = np.zeros((cap, v.size)), 0, 0
+        if self._n < cap:
+            self._rows[(self._oldest + self._n) % cap] = v
+            self._n += 1
+        else:  # full: the newest takes the oldest's row
+            self._rows[self._oldest] = v
+            self._oldest = (self._oldest + 1) % cap
         out = np.empty_like(v)
-        if len(self._window) == 3:  # the laser default, in one call
-            _mean3(self._window[0], self._window[1], self._window[2], out)
-            return out
-        # np.mean(window, axis=0) without its overhead: rows added in order,
-        # then divided, which gives numpy's floats
-        acc = self._window[0].copy()
-        for w in self._window[1:]:
-            acc += w
-        return np.divide(acc, len(self._window), out=out)
+        _window_mean(self._rows, self._oldest, self._n, out)
+        return out
 
     # snapshot support
     def state(self) -> list[F64]:
-        return [w.copy() for w in self._window]
+        """The window's vectors, oldest first."""
+        cap = self._rows.shape[0]
+        return [self._rows[(self._oldest + q) % cap].copy() for q in range(self._n)]
 
     def restore(self, window: list[F64]) -> None:
-        self._window = [np.asarray(w, dtype=np.float64) for w in window]
+        self._rows, self._oldest, self._n = np.zeros((0, 0)), 0, 0
+        for w in window:
+            self.push(np.asarray(w, dtype=np.float64))
