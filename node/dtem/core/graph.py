@@ -446,6 +446,7 @@ def _event(
     dropped = False
     start = cls_tab[CT_START, k] if k < cls_tab.shape[1] else 0
     count = cls_tab[CT_COUNT, k] if k < cls_tab.shape[1] else 0
+    # the sum goes to scratch that _stimulate resets: it only keeps the loads
     xmax[0] = _touch(rf, ri, ef, ei, members, start, count)
     for j in range(start, start + count):
         r = members[j]

@@ -154,9 +154,9 @@ def decode(data: bytes) -> Learner:
         st.ri = g._widen(arrays["ri"], g._doubled(64, max(nrec, 1)), -1)
         st.ef = g._widen(arrays["ef"], g._doubled(128, max(hwm, 1)), 0.0)
         st.ei = g._widen(arrays["ei"].astype(np.int32), g._doubled(128, max(hwm, 1)), -1)
-        classes = st.ri[g.RI_CLS, :nrec]
-        st.ensure(max_cls=int(classes.max(initial=0)))
+        # blocks of caps 4, 8, ... take at most 4 slots per receptor
         st.members = np.full(g._doubled(256, 4 * nrec + 64), -1, dtype=np.int64)
+        st.ensure(max_cls=int(st.ri[g.RI_CLS, :nrec].max(initial=0)))
         used = g.rebuild_members(st.ri, nrec, st.cls_tab, st.members)
         if doc["version"] == 1:
             st.gs[g.G_MEMBERS] = used  # unused slot in version 1
