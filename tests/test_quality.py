@@ -31,27 +31,12 @@ def test_default_modalities_are_set() -> None:
 
 
 def _replay_scored(log: Path, params: Params) -> tuple[Any, list[Any], dict[str, Any]]:
-    """Replay ``log`` in process; the learner, its events, and the scores of
-    dtem and both baselines on the same scans (as tools/results.py does)."""
-    import numpy as np
-    from dtem.tools import evaluate as ev
-    from dtem.tools.logs import load_scans
-    from dtem.tools.replay import replay
+    """The learner, its updates, and the scores of dtem and both baselines on
+    the same scans, as docs/results.md gets them (tools/results.py)."""
+    from dtem.tools.results import run_log
 
-    learners, updates = replay(log, params=params)
-    events = [
-        ev.Event(u.t, "laser",
-                 tuple(ev.EventHypothesis(h.id, h.seq_id, h.activity, h.pose, h.sensors)
-                       for h in u.hypotheses),
-                 u.receptors, u.pose, u.cls)
-        for u in updates["laser"]
-    ]  # fmt: skip
-    scans = load_scans(log)
-    truth = ev.ground_truth(scans)
-    scores = {"dtem": ev.score_events(scans, events, truth=truth, name="dtem")}
-    query = np.unique(ev.event_scan_indices(truth.t, events))
-    scores.update(ev.baseline_scores(scans, query, truth=truth))
-    return learners["laser"], updates["laser"], scores
+    r = run_log(log, params)
+    return r["learner"], r["updates"], {s.name: s for s in r["scores"]}
 
 
 @pytest.mark.parametrize("log", [LOG, INTEL], ids=["freiburg-079", "intel"])

@@ -54,7 +54,8 @@ def _events(modality: str, updates: list[Any]) -> list[Any]:
 
 
 def run_log(path: Path, params: Any) -> dict[str, Any]:
-    """Replay ``path`` with ``params`` and score dtem and both baselines."""
+    """Replay ``path`` with ``params`` and score dtem and both baselines on the
+    same scans; also returns the learner and its updates."""
     from dtem.tools import evaluate as ev
     from dtem.tools.logs import load_scans
     from dtem.tools.replay import default_modalities, replay
@@ -73,6 +74,8 @@ def run_log(path: Path, params: Any) -> dict[str, Any]:
     st = learners[mod].stats()
     return {
         "modality": mod,
+        "learner": learners[mod],
+        "updates": updates[mod],
         "scores": [dtem, *base.values()],
         "events": len(events),
         "clusters": st["clusters"],
