@@ -2,6 +2,18 @@
 
 ``cache=True`` so a restarted node starts warm; no ``fastmath``, because the
 kernels must give the reference learner's floating-point results.
+
+Three decorators, by what a function does with arrays:
+
+- :func:`kernel` may allocate (numba's reference counting on);
+- :func:`borrowing_kernel` only reads and writes the arrays it is given. It is
+  compiled without reference counting, which otherwise costs two atomic
+  operations per array argument on every call (a third of an event's time,
+  measured: docs/performance.md); numba refuses to compile an allocation in
+  it, so the promise is checked;
+- :func:`inlined` helpers are pasted into each caller in numba's IR: no call,
+  no copying of array structs onto the stack. For the small functions an
+  event runs once per receptor; inlining more costs compile time for little.
 """
 
 from __future__ import annotations
@@ -19,8 +31,22 @@ JIT_OPTIONS: dict[str, Any] = {
     "fastmath": False,
     "error_model": "numpy",
 }
+# ``_nrt`` switches numba's reference counting off: an underscored option, but
+# numba compiles parts of itself with it (numba/misc/mergesort.py)
+_BORROWING: dict[str, Any] = {**JIT_OPTIONS, "_nrt": False}
+_INLINED: dict[str, Any] = {**_BORROWING, "inline": "always"}
 
 
 def kernel(fn: F) -> F:
     """Compile ``fn`` with the project's numba options."""
     return numba.njit(**JIT_OPTIONS)(fn)  # type: ignore[no-any-return]
+
+
+def borrowing_kernel(fn: F) -> F:
+    """Compile ``fn``, which allocates no array, without reference counting."""
+    return numba.njit(**_BORROWING)(fn)  # type: ignore[no-any-return]
+
+
+def inlined(fn: F) -> F:
+    """Compile ``fn`` to be inlined into its callers (no allocation either)."""
+    return numba.njit(**_INLINED)(fn)  # type: ignore[no-any-return]

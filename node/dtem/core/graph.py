@@ -32,7 +32,7 @@ import math
 
 import numpy as np
 
-from ._jit import kernel
+from ._jit import borrowing_kernel, inlined, kernel
 from .params import Params
 
 # receptor fields
@@ -133,7 +133,7 @@ _EXP_ONE = 40.0
 
 
 # ------------------------------------------------------------------ edges
-@kernel
+@inlined
 def _edge_activity(rf, ef, ei, e):
     src = ei[EI_SRC, e]
     amp = rf[RF_ALPHA, src] * ef[EF_OMEGA, e]
@@ -149,7 +149,7 @@ def _edge_activity(rf, ef, ei, e):
     return amp * math.exp(-q)
 
 
-@kernel
+@borrowing_kernel
 def _create_edge(rf, ri, ef, ei, gs, pf, a, b, omega):
     """``create_edge(a, b)`` of §3.1; returns the edge or -1."""
     if a == b or ri[RI_MOD, b] >= 0:
@@ -200,7 +200,7 @@ def _create_edge(rf, ri, ef, ei, gs, pf, a, b, omega):
     return e
 
 
-@kernel
+@borrowing_kernel
 def _remove_edge(ri, ei, gs, e):
     a = ei[EI_SRC, e]
     b = ei[EI_DST, e]
@@ -234,7 +234,7 @@ def _remove_edge(ri, ei, gs, e):
 
 
 # --------------------------------------------------------------- activity
-@kernel
+@inlined
 def _stimulate(rf, ri, ef, ei, gs, pf, r, s, xmax, decay):
     """Activity of receptor ``r`` under stimulation ``s`` (§3.1 step 2).
 
@@ -276,7 +276,7 @@ def _stimulate(rf, ri, ef, ei, gs, pf, r, s, xmax, decay):
     return alpha, e_star, sensors, dropped
 
 
-@kernel
+@inlined
 def _insert_act(rf, gs, pi, r):
     off = pi[PI_OFF_ACT]
     n = gs[G_ACT_N]
@@ -295,7 +295,7 @@ def _insert_act(rf, gs, pi, r):
     gs[G_ACT_N] = min(n + 1, pi[PI_M])
 
 
-@kernel
+@inlined
 def _in_act(gs, pi, r):
     off = pi[PI_OFF_ACT]
     for i in range(gs[G_ACT_N]):
@@ -304,7 +304,7 @@ def _in_act(gs, pi, r):
     return False
 
 
-@kernel
+@borrowing_kernel
 def _schedule(rf, ri, ef, ei, gs, gf, pf, pi):
     """Earliest anticipated event after the last one (§4)."""
     gs[G_NEXT_DST] = -1
@@ -336,7 +336,7 @@ def _schedule(rf, ri, ef, ei, gs, gf, pf, pi):
         gf[GF_NEXT_T] = best
 
 
-@kernel
+@borrowing_kernel
 def _imagine(rf, ri, ef, ei, gs, gf, pf, pi, xmax):
     """Imagine the scheduled event; returns ``(t, receptor, activity, kept)``."""
     ta = gf[GF_NEXT_EXPECT]
@@ -361,14 +361,14 @@ def _imagine(rf, ri, ef, ei, gs, gf, pf, pi, xmax):
 
 
 # ---------------------------------------------------------------- classes
-@kernel
+@borrowing_kernel
 def members_needed(cls_tab, k):
     """Room in ``members`` that adding a receptor to class ``k`` may take."""
     cap = cls_tab[CT_CAP, k] if k < cls_tab.shape[1] else 0
     return max(2 * cap, CT_FIRST_CAP)
 
 
-@kernel
+@borrowing_kernel
 def _join_class(cls_tab, members, gs, k, r):
     """Append receptor ``r`` to class ``k``, moving a full block to the end."""
     count = cls_tab[CT_COUNT, k]
@@ -400,7 +400,7 @@ def rebuild_members(ri, n, cls_tab, members):
     return used
 
 
-@kernel
+@inlined
 def _touch(rf, ri, ef, ei, members, start, count):
     """Read what step 2 will read, for all receptors of the class at once.
 
@@ -429,7 +429,7 @@ def _touch(rf, ri, ef, ei, members, start, count):
 
 
 # ------------------------------------------------------------------ §3.1
-@kernel
+@inlined
 def _event(
     rf, ri, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, t, k, s, pose, has_pose, out_i, out_f
 ):
@@ -592,7 +592,7 @@ def _event(
         out_f[OF_FIXED + j] = rf[RF_ALPHA, rr]
 
 
-@kernel
+@inlined
 def _feed(
     rf, ri, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, t, k, s, pose, has_pose, out_i, out_f
 ):
@@ -626,12 +626,13 @@ def _feed(
     return True
 
 
-@kernel
+@borrowing_kernel
 def feed_events_kernel(
-    rf, ri, ef, ei, cls_tab, members, gs, gf, pf, pi, ts, ks, ss, poses, has_pose, out_i, out_f
-):
-    """Process events in order until done or out of room; returns how many."""
-    xmax = np.zeros(max(pi[PI_MAXMODS], 1), dtype=np.float64)
+    rf, ri, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, ts, ks, ss, poses, has_pose, out_i,
+    out_f,
+):  # fmt: skip
+    """Process events in order until done or out of room; returns how many.
+    ``xmax`` is scratch of ``max_modalities`` floats."""
     for i in range(ts.shape[0]):
         if not _feed(
             rf, ri, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, ts[i], ks[i], ss[i],
@@ -641,7 +642,7 @@ def feed_events_kernel(
     return ts.shape[0]
 
 
-@kernel
+@borrowing_kernel
 def feed_one_kernel(
     rf, ri, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, pose, t, k, s, has_pose, out_i, out_f
 ):
@@ -652,7 +653,7 @@ def feed_one_kernel(
     )  # fmt: skip
 
 
-@kernel
+@borrowing_kernel
 def nearby_kernel(
     rf, ri, ef, ei, cls_tab, members, pf, pi, t, near_k, near_d, radius, damp, out_i, out_f
 ):
@@ -703,10 +704,9 @@ def nearby_kernel(
     out_i[OI_NHYP] = nh
 
 
-@kernel
-def anticipate_kernel(rf, ri, ef, ei, gs, gf, pf, pi, now):
+@borrowing_kernel
+def anticipate_kernel(rf, ri, ef, ei, gs, gf, pf, pi, xmax, now):
     """Imagine the scheduled event if it is due before ``now``."""
-    xmax = np.zeros(max(pi[PI_MAXMODS], 1), dtype=np.float64)
     if gs[G_NEXT_DST] < 0 or not gf[GF_NEXT_T] < now:
         return False, 0.0, -1, 0.0, False
     ta, r, act, kept = _imagine(rf, ri, ef, ei, gs, gf, pf, pi, xmax)
@@ -715,7 +715,7 @@ def anticipate_kernel(rf, ri, ef, ei, gs, gf, pf, pi, now):
 
 # --------------------------------------------------------------- storage
 _A = np.ndarray
-_Arrays = tuple[_A, _A, _A, _A, _A, _A, _A, _A, _A, _A]
+_Arrays = tuple[_A, _A, _A, _A, _A, _A, _A, _A, _A, _A, _A]
 
 
 class GraphStore:
@@ -778,9 +778,11 @@ class GraphStore:
         self.ei = np.full((NEI, edge_cap), -1, dtype=np.int32, order="F")
         self.cls_tab = np.zeros((3, 64), dtype=np.int64, order="F")
         self.members = np.full(4 * rec_cap, -1, dtype=np.int64)
+        # scratch for the kernels: one activity per remote modality
+        self.xmax = np.zeros(max(p.max_modalities, 1), dtype=np.float64)
 
     def arrays(self) -> _Arrays:
-        """The state arrays in the order every event kernel takes them."""
+        """The state arrays (and scratch) in the order every event kernel takes them."""
         return (
             self.rf,
             self.ri,
@@ -792,6 +794,7 @@ class GraphStore:
             self.gf,
             self.pf,
             self.pi,
+            self.xmax,
         )
 
     # sizes ------------------------------------------------------------------

@@ -81,7 +81,6 @@ class Learner:
         self._wi, self._wf = self._g.out_layout()
         # the per-call path's buffers: kernel scratch, pose, output rows
         self._one = (
-            np.zeros(max(self.params.max_modalities, 1)),
             np.zeros(3),
             np.zeros(self._wi, dtype=np.int64),
             np.zeros(self._wf),
@@ -130,11 +129,11 @@ class Learner:
         in one frame: at ~10 µs a call, every Python call counts.
         """
         st = self._g
-        xmax, pa, out_i, out_f = self._one
+        pa, out_i, out_f = self._one
         if pose is not None:
             pa[:] = pose
         has = 0 if pose is None else 1
-        while not g.feed_one_kernel(*st.arrays(), xmax, pa, t, k, s, has, out_i, out_f):
+        while not g.feed_one_kernel(*st.arrays(), pa, t, k, s, has, out_i, out_f):
             st.ensure(receptors=max(1, st.n_receptors), edges=st.edges_per_event() * 64, max_cls=k)
         row, frow = out_i.tolist(), out_f.tolist()
         if y is not None and row[g.OI_NHYP] == 0 and self._nearby_on:
@@ -416,7 +415,7 @@ class Learner:
         tf = check_time(now, None)
         st = self._g
         due, ta, r, act, kept = g.anticipate_kernel(
-            st.rf, st.ri, st.ef, st.ei, st.gs, st.gf, st.pf, st.pi, tf
+            st.rf, st.ri, st.ef, st.ei, st.gs, st.gf, st.pf, st.pi, st.xmax, tf
         )
         if not due:
             return None
