@@ -10,6 +10,7 @@ stream: a random walk over P places with about 10 places per event class
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import platform
 import statistics
@@ -41,6 +42,12 @@ def walk(n: int, places: int, seed: int, t0: float = 0.0) -> tuple[np.ndarray, .
 
 def log(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
+
+
+def read_all(updates: list[Any]) -> None:
+    """Read every field of every Update (a batch builds its Updates on first read)."""
+    for u in updates:
+        u.values()
 
 
 def median_rate(fn: Callable[[], int], repeats: int) -> float:
@@ -92,6 +99,7 @@ def bench_events(sizes: list[int], ref_max: int, window: int, repeats: int) -> l
             rates = []
             for _ in range(repeats):
                 fresh = restore()
+                gc.collect()  # the restore's garbage is not the window's
                 t0 = time.perf_counter()
                 feed(fresh)
                 rates.append(n / (time.perf_counter() - t0))
@@ -120,6 +128,9 @@ def bench_events(sizes: list[int], ref_max: int, window: int, repeats: int) -> l
         restore = lambda: Learner.from_bytes(snap)  # noqa: E731
         row["window_events"] = n
         row["numba_batch_events_per_s"] = timed(lambda x: x.feed_events(t, k, s), restore)
+        row["numba_batch_read_events_per_s"] = timed(
+            lambda x: read_all(x.feed_events(t, k, s)), restore
+        )
         row["numba_per_call_events_per_s"] = timed(per_call, restore)
         row["numba_kernel_only_events_per_s"] = kernel_only()
         if size <= ref_max:

@@ -827,6 +827,17 @@ class GraphStore:
             members[: self.members.size] = self.members
             self.members = members
 
+    def grow(self, max_cls: int = -1) -> None:
+        """Double what lacks room for one more event. The event kernels stop
+        (and say so) when something does: growing then, instead of reserving a
+        batch's worst case up front, doubles only when the map is full."""
+        epe = self.edges_per_event()
+        self.ensure(
+            receptors=self.rf.shape[1] if self.n_receptors >= self.rf.shape[1] else 1,
+            edges=self.ef.shape[1] if self.free_edges() < epe else epe,
+            max_cls=max_cls,
+        )
+
     def edges_per_event(self) -> int:
         return 3 + int(self.gs[G_NMODS]) * self.p.bundle
 

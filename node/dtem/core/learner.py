@@ -8,11 +8,10 @@ grows storage, and turns kernel outputs into :class:`~.types.Update` values.
 
 from __future__ import annotations
 
-import gc
 import math
-from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Sequence
 from functools import partial
+from itertools import repeat
 from typing import Any
 
 import numpy as np
@@ -24,25 +23,11 @@ from .inputs import MAX_CLASS, check_event, check_pose, check_remote, check_time
 from .params import Params
 from .preprocess import Preprocessor, check_sample
 from .types import Hypothesis, Pose, Prediction, RemoteHypothesis, Update
+from .updates import batch_updates, prediction, predictions
 
 __all__ = ["Learner"]
 
 _new_hypothesis = partial(tuple.__new__, Hypothesis)
-_new_update = partial(tuple.__new__, Update)
-_NONE_IF_NEG = {-1: None}  # created receptor id, or None (``dict.get(c, c)``)
-
-
-@contextmanager
-def _gc_paused() -> Iterator[None]:
-    """Pause the cyclic GC while building many small acyclic tuples: its
-    generation-2 passes over a big map otherwise cost as much as the kernel."""
-    was = gc.isenabled()
-    gc.disable()
-    try:
-        yield
-    finally:
-        if was:
-            gc.enable()
 
 
 class Learner:
@@ -134,7 +119,7 @@ class Learner:
             pa[:] = pose
         has = 0 if pose is None else 1
         while not g.feed_one_kernel(*st.arrays(), pa, t, k, s, has, out_i, out_f):
-            st.ensure(receptors=max(1, st.n_receptors), edges=st.edges_per_event() * 64, max_cls=k)
+            st.grow(max_cls=k)
         row, frow = out_i.tolist(), out_f.tolist()
         if y is not None and row[g.OI_NHYP] == 0 and self._nearby_on:
             self._nearby(y, k, t, out_i, out_f)
@@ -151,7 +136,7 @@ class Learner:
         for j in range(row[g.OI_NHYP]):
             r = row[hi + j]
             hyps.append(_new_hypothesis((rid[r], rseq[r], frow[ha + j], rpose[r], row[hs + j])))
-        return _new_update(
+        return Update.of(
             (
                 t,
                 k,
@@ -162,7 +147,7 @@ class Learner:
                 None if created < 0 else rid[created],
                 row[g.OI_RECEPTORS],
                 row[g.OI_EDGES],
-                self._imagined(row, frow) if row[g.OI_NPRED] else (),
+                predictions(st.ri, self._m_pub, row, frow) if row[g.OI_NPRED] else (),
             )
         )
 
@@ -212,141 +197,62 @@ class Learner:
             raise InvalidSampleError(f"event classes must be integers in [0, {MAX_CLASS}]")
         if not np.all((ss >= 0.0) & (ss <= 1.0)):
             raise InvalidSampleError("similarities must be in [0, 1]")
-        poses: list[Pose | None]
         if pose is None:
-            poses = [None] * n
+            poses: list[Pose | None] = [None] * n
+            pa = np.zeros((n, 3), dtype=np.float64)
+            has = np.zeros(n, dtype=np.int64)
         else:
-            pa = np.asarray(pose, dtype=np.float64)
+            pa = np.ascontiguousarray(pose, dtype=np.float64)
             if pa.shape != (n, 3) or not np.all(np.isfinite(pa)):
                 raise InvalidSampleError(f"poses must be finite with shape ({n}, 3)")
-            poses = [(float(a), float(b), float(c)) for a, b, c in pa.tolist()]
+            poses = [(a, b, c) for a, b, c in pa.tolist()]
+            has = np.ones(n, dtype=np.int64)
         self.last_time = float(ts[-1])
-        return self._run(ts, ks, ss, poses)
+        return self._run(ts, ks, ss, poses, pa, has)
 
     def _run(
-        self, ts: np.ndarray, ks: np.ndarray, ss: np.ndarray, poses: list[Pose | None]
-    ) -> list[Update]:
-        st = self._g
-        n = ts.size
-        pa = np.zeros((n, 3), dtype=np.float64)
-        has = np.zeros(n, dtype=np.int64)
-        for i, ps in enumerate(poses):
-            if ps is not None:
-                pa[i] = ps
-                has[i] = 1
-        out_i = np.empty((n, self._wi), dtype=np.int64)
-        out_f = np.empty((n, self._wf), dtype=np.float64)
-        st.ensure(max_cls=int(ks.max()))
-        first_new = st.n_receptors
-        done = 0
-        while done < n:
-            # room for a doubling's worth of events, at least one
-            room = min(n - done, max(1, st.n_receptors))
-            st.ensure(receptors=room, edges=st.edges_per_event() * room)
-            k = g.feed_events_kernel(
-                *st.arrays(),
-                ts[done:],
-                ks[done:],
-                ss[done:],
-                pa[done:],
-                has[done:],
-                out_i[done:],
-                out_f[done:],
-            )
-            done += int(k)
-        # receptors the kernel created are consecutive, in event order
-        if st.n_receptors > first_new:
-            self._rec_id += st.ri[g.RI_ID, first_new : st.n_receptors].tolist()
-            self._local_at += range(first_new, st.n_receptors)
-            self._rec_seq += st.ri[g.RI_SEQ, first_new : st.n_receptors].tolist()
-            self._rec_pose += [poses[i] for i in np.flatnonzero(out_i[:, g.OI_CREATED] >= 0)]
-        return self._updates(ts, ks, ss, poses, out_i, out_f)
-
-    def _updates(
         self,
         ts: np.ndarray,
         ks: np.ndarray,
         ss: np.ndarray,
         poses: list[Pose | None],
-        out_i: np.ndarray,
-        out_f: np.ndarray,
+        pa: np.ndarray,
+        has: np.ndarray,
     ) -> list[Update]:
-        """The kernel's output rows as Updates.
-
-        Built column by column with numpy and C-level ``map``/``zip`` (no
-        Python loop per event): at a few µs per event the kernel is otherwise
-        outrun by the bytecode that would wrap its results.
-        """
-        mp = self.params.m_pub
-        ri = self._g.ri
+        st = self._g
         n = ts.size
-        nh = out_i[:, g.OI_NHYP]
-        taken = np.arange(mp) < nh[:, None]  # (n, m_pub), row-major = event order
-        rows = out_i[:, g.OI_FIXED : g.OI_FIXED + mp][taken]
-        sensors = out_i[:, g.OI_FIXED + mp : g.OI_FIXED + 2 * mp][taken]
-        acts = out_f[:, g.OF_FIXED : g.OF_FIXED + mp][taken]
-        created = out_i[:, g.OI_CREATED]
-        created_id = np.where(created >= 0, ri[g.RI_ID, np.maximum(created, 0)], -1)
-        ends = np.cumsum(nh)
-        with _gc_paused():
-            row_l = rows.tolist()
-            flat = list(
-                map(
-                    _new_hypothesis,
-                    zip(
-                        ri[g.RI_ID, rows].tolist(),
-                        ri[g.RI_SEQ, rows].tolist(),
-                        acts.tolist(),
-                        map(self._rec_pose.__getitem__, row_l),
-                        sensors.tolist(),
-                        strict=True,
-                    ),
+        out_i = np.empty((n, self._wi), dtype=np.int64)
+        out_f = np.empty((n, self._wf), dtype=np.float64)
+        st.ensure(max_cls=int(ks.max()))
+        first_new = st.n_receptors
+        done = 0
+        while True:
+            done += int(
+                g.feed_events_kernel(
+                    *st.arrays(),
+                    ts[done:],
+                    ks[done:],
+                    ss[done:],
+                    pa[done:],
+                    has[done:],
+                    out_i[done:],
+                    out_f[done:],
                 )
             )
-            hyps = list(
-                map(tuple, map(flat.__getitem__, map(slice, (ends - nh).tolist(), ends.tolist())))
-            )
-            cid = created_id.tolist()
-            imagined: list[tuple[Prediction, ...]] = [()] * n
-            for i in np.flatnonzero(out_i[:, g.OI_NPRED]).tolist():
-                imagined[i] = self._imagined(out_i[i].tolist(), out_f[i].tolist())
-            return list(
-                map(
-                    _new_update,
-                    zip(
-                        ts.tolist(),
-                        ks.tolist(),
-                        ss.tolist(),
-                        poses,
-                        hyps,
-                        out_f[:, g.OF_H].tolist(),
-                        map(_NONE_IF_NEG.get, cid, cid),
-                        out_i[:, g.OI_RECEPTORS].tolist(),
-                        out_i[:, g.OI_EDGES].tolist(),
-                        imagined,
-                        strict=True,
-                    ),
-                )
-            )
-
-    def _imagined(self, row: list[int], frow: list[float]) -> tuple[Prediction, ...]:
-        mp = self.params.m_pub
-        pi_, pf_ = g.OI_FIXED + 2 * mp, g.OF_FIXED + mp
-        return tuple(
-            self._prediction(
-                frow[pf_ + 2 * q],
-                row[pi_ + 2 * q],
-                frow[pf_ + 2 * q + 1],
-                bool(row[pi_ + 2 * q + 1]),
-            )
-            for q in range(row[g.OI_NPRED])
-        )
-
-    def _prediction(self, t: float, r: int, activity: float, kept: bool) -> Prediction:
-        ri = self._g.ri
-        return Prediction(
-            t, int(ri[g.RI_ID, r]), int(ri[g.RI_SEQ, r]), int(ri[g.RI_CLS, r]), activity, kept
-        )
+            if done == n:
+                break
+            st.grow()
+        # receptors the kernel created are consecutive, in event order
+        if st.n_receptors > first_new:
+            self._rec_id += st.ri[g.RI_ID, first_new : st.n_receptors].tolist()
+            self._local_at += range(first_new, st.n_receptors)
+            self._rec_seq += st.ri[g.RI_SEQ, first_new : st.n_receptors].tolist()
+            if has[0]:  # poses were given (for every event)
+                made = np.flatnonzero(out_i[:, g.OI_CREATED] >= 0).tolist()
+                self._rec_pose += map(poses.__getitem__, made)
+            else:
+                self._rec_pose += repeat(None, st.n_receptors - first_new)
+        return batch_updates(st, self._rec_pose, ts, ks, ss, poses, out_i, out_f)
 
     def feed_remote(
         self,
@@ -419,7 +325,7 @@ class Learner:
         )
         if not due:
             return None
-        return self._prediction(float(ta), int(r), float(act), bool(kept))
+        return prediction(st.ri, float(ta), int(r), float(act), bool(kept))
 
     # ------------------------------------------------------------- output
     def cross_inputs(self, receptor: int) -> list[tuple[str, int, float]]:

@@ -1,14 +1,15 @@
 """Values the learner returns: hypotheses, updates (one per event) and predictions.
 
-They are immutable named tuples: cheap to build in bulk (``feed_events``),
-comparable, and plain to serialise.
+Hypotheses and predictions are immutable named tuples; an Update is an
+immutable value that behaves like one (see :class:`Update`).
 """
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from collections.abc import Iterator
+from typing import Any, NamedTuple
 
-__all__ = ["Hypothesis", "Pose", "Prediction", "RemoteHypothesis", "Update"]
+__all__ = ["Hypothesis", "Pose", "Prediction", "RemoteHypothesis", "Update", "UpdateValues"]
 
 Pose = tuple[float, float, float]
 """``(x, y, θ)``: carried for evaluation and display only, never used to map."""
@@ -50,21 +51,142 @@ class Prediction(NamedTuple):
     """Whether it joined the imagined set (activity above ``alpha_low``)."""
 
 
-class Update(NamedTuple):
-    """What one event did to the map."""
+UpdateValues = tuple[
+    float,
+    int,
+    float,
+    Pose | None,
+    tuple[Hypothesis, ...],
+    float,
+    int | None,
+    int,
+    int,
+    tuple[Prediction, ...],
+]
+"""An Update's fields, in order."""
 
-    t: float
-    cls: int
-    similarity: float
-    pose: Pose | None
-    hypotheses: tuple[Hypothesis, ...]
-    """The published activity list, best first (at most ``m_pub``)."""
-    continuity: float
-    created: int | None
-    """Id of the receptor this event created, or None."""
-    receptors: int
-    """Receptors in the map after the event (mirrors excluded)."""
-    edges: int
-    """Internal edges in the map after the event."""
-    imagined: tuple[Prediction, ...] = ()
-    """Anticipated events imagined since the previous event, in time order."""
+
+class Update:
+    """What one event did to the map: an immutable value.
+
+    Built with the fields in this order, like a named tuple (``Update(t, cls,
+    similarity, pose, hypotheses, continuity, created, receptors, edges)``);
+    compared, hashed, unpacked and pickled by its fields. ``feed_events``
+    returns Updates that read their fields from the batch's output rows when
+    first asked (:mod:`.updates`): the same values, built only where used.
+    """
+
+    __slots__ = ("_v",)
+    _fields = (
+        "t",
+        "cls",
+        "similarity",
+        "pose",
+        "hypotheses",
+        "continuity",
+        "created",
+        "receptors",
+        "edges",
+        "imagined",
+    )
+    _v: UpdateValues
+
+    def __init__(
+        self,
+        t: float,
+        cls: int,
+        similarity: float,
+        pose: Pose | None,
+        hypotheses: tuple[Hypothesis, ...],
+        continuity: float,
+        created: int | None,
+        receptors: int,
+        edges: int,
+        imagined: tuple[Prediction, ...] = (),
+    ) -> None:
+        self._v = (
+            t, cls, similarity, pose, hypotheses, continuity, created, receptors, edges, imagined
+        )  # fmt: skip
+
+    @classmethod
+    def of(cls, values: UpdateValues) -> Update:
+        """An Update of its field values, in field order (no copying)."""
+        u = object.__new__(cls)
+        u._v = values
+        return u
+
+    def values(self) -> UpdateValues:
+        """The field values, in field order."""
+        return self._v
+
+    @property
+    def t(self) -> float:
+        """Time of the event (the stream's clock)."""
+        return self.values()[0]
+
+    @property
+    def cls(self) -> int:
+        """The event's class (cluster)."""
+        return self.values()[1]
+
+    @property
+    def similarity(self) -> float:
+        return self.values()[2]
+
+    @property
+    def pose(self) -> Pose | None:
+        return self.values()[3]
+
+    @property
+    def hypotheses(self) -> tuple[Hypothesis, ...]:
+        """The published activity list, best first (at most ``m_pub``)."""
+        return self.values()[4]
+
+    @property
+    def continuity(self) -> float:
+        return self.values()[5]
+
+    @property
+    def created(self) -> int | None:
+        """Id of the receptor this event created, or None."""
+        return self.values()[6]
+
+    @property
+    def receptors(self) -> int:
+        """Receptors in the map after the event (mirrors excluded)."""
+        return self.values()[7]
+
+    @property
+    def edges(self) -> int:
+        """Internal edges in the map after the event."""
+        return self.values()[8]
+
+    @property
+    def imagined(self) -> tuple[Prediction, ...]:
+        """Anticipated events imagined since the previous event, in time order."""
+        return self.values()[9]
+
+    def _replace(self, **changes: Any) -> Update:
+        """A copy with some fields changed (as a named tuple's ``_replace``)."""
+        return Update(**{**self._asdict(), **changes})
+
+    def _asdict(self) -> dict[str, Any]:
+        return dict(zip(self._fields, self.values(), strict=True))
+
+    def __iter__(self) -> Iterator[Any]:
+        return iter(self.values())
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Update):
+            return NotImplemented
+        return self.values() == other.values()
+
+    def __hash__(self) -> int:
+        return hash(self.values())
+
+    def __repr__(self) -> str:
+        inner = ", ".join(f"{k}={v!r}" for k, v in zip(self._fields, self.values(), strict=True))
+        return f"Update({inner})"
+
+    def __reduce__(self) -> tuple[type[Update], UpdateValues]:
+        return (Update, self.values())

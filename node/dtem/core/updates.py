@@ -1,0 +1,191 @@
+"""Updates from the event kernel's output rows.
+
+The kernel writes one int and one float row per event (``GraphStore.out_layout``).
+Turning a row into an :class:`~.types.Update` (three hypotheses, the created id,
+the imagined events) costs more in Python objects than the event costs in the
+kernel: ≈ 3 µs against ≈ 1.5 µs at 100k receptors (docs/performance.md). So
+the Updates of a ``feed_events`` batch are built when first read, :data:`CHUNK`
+rows at a time and column-wise; until then each holds only its row number.
+
+What a late read finds is what the batch produced: the output rows are the
+batch's own arrays, and a receptor's id, sequence, class and creation pose
+never change once it exists (the learner's lists of them only grow).
+"""
+
+from __future__ import annotations
+
+import gc
+from collections.abc import Iterator
+from contextlib import contextmanager
+from functools import partial
+from itertools import repeat
+
+import numpy as np
+
+from . import graph as g
+from .types import Hypothesis, Pose, Prediction, Update, UpdateValues
+
+__all__ = ["CHUNK", "batch_updates", "prediction", "predictions"]
+
+CHUNK = 64
+"""Rows built together on the first read of any of them."""
+
+_new_hypothesis = partial(tuple.__new__, Hypothesis)
+_NONE_IF_NEG = {-1: None}  # created receptor id, or None (``dict.get(c, c)``)
+
+
+@contextmanager
+def gc_paused() -> Iterator[None]:
+    """Pause the cyclic GC while building many small acyclic objects: its
+    generation-2 passes over a big map otherwise cost as much as the kernel."""
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
+
+
+def prediction(ri: np.ndarray, t: float, r: int, activity: float, kept: bool) -> Prediction:
+    """The imagined event of storage row ``r``."""
+    return Prediction(
+        t, int(ri[g.RI_ID, r]), int(ri[g.RI_SEQ, r]), int(ri[g.RI_CLS, r]), activity, kept
+    )
+
+
+def predictions(
+    ri: np.ndarray, m_pub: int, row: list[int], frow: list[float]
+) -> tuple[Prediction, ...]:
+    """The events imagined before an event, from its output rows."""
+    pi_, pf_ = g.OI_FIXED + 2 * m_pub, g.OF_FIXED + m_pub
+    return tuple(
+        prediction(
+            ri,
+            frow[pf_ + 2 * q],
+            row[pi_ + 2 * q],
+            frow[pf_ + 2 * q + 1],
+            bool(row[pi_ + 2 * q + 1]),
+        )
+        for q in range(row[g.OI_NPRED])
+    )
+
+
+class _Batch:
+    """The output rows of one ``feed_events`` call, and the values built so far."""
+
+    __slots__ = ("_ks", "_m_pub", "_of", "_oi", "_poses", "_rec_pose", "_ss", "_store", "_ts", "_v")
+
+    def __init__(
+        self,
+        store: g.GraphStore,
+        rec_pose: list[Pose | None],
+        ts: np.ndarray,
+        ks: np.ndarray,
+        ss: np.ndarray,
+        poses: list[Pose | None],
+        out_i: np.ndarray,
+        out_f: np.ndarray,
+    ) -> None:
+        self._store, self._rec_pose, self._m_pub = store, rec_pose, store.p.m_pub
+        self._ts, self._ks, self._ss, self._poses = ts, ks, ss, poses
+        self._oi, self._of = out_i, out_f
+        self._v: list[UpdateValues | None] = [None] * ts.size
+
+    def values(self, i: int) -> UpdateValues:
+        v = self._v[i]
+        if v is None:
+            a = i - i % CHUNK
+            b = min(a + CHUNK, len(self._v))
+            self._v[a:b] = self._build(a, b)
+            v = self._v[i]
+            assert v is not None
+        return v
+
+    def _build(self, a: int, b: int) -> list[UpdateValues]:
+        """Rows ``a:b`` column by column, with numpy and C-level ``map``/``zip``:
+        no Python loop per event."""
+        mp, ri = self._m_pub, self._store.ri
+        out_i, out_f = self._oi[a:b], self._of[a:b]
+        n = b - a
+        nh = out_i[:, g.OI_NHYP]
+        taken = np.arange(mp) < nh[:, None]  # (n, m_pub), row-major = event order
+        rows = out_i[:, g.OI_FIXED : g.OI_FIXED + mp][taken]
+        sensors = out_i[:, g.OI_FIXED + mp : g.OI_FIXED + 2 * mp][taken]
+        acts = out_f[:, g.OF_FIXED : g.OF_FIXED + mp][taken]
+        created = out_i[:, g.OI_CREATED]
+        created_id = np.where(created >= 0, ri[g.RI_ID, np.maximum(created, 0)], -1)
+        ends = np.cumsum(nh)
+        with gc_paused():
+            flat = list(
+                map(
+                    _new_hypothesis,
+                    zip(
+                        ri[g.RI_ID, rows].tolist(),
+                        ri[g.RI_SEQ, rows].tolist(),
+                        acts.tolist(),
+                        map(self._rec_pose.__getitem__, rows.tolist()),
+                        sensors.tolist(),
+                        strict=True,
+                    ),
+                )
+            )
+            hyps = map(
+                tuple, map(flat.__getitem__, map(slice, (ends - nh).tolist(), ends.tolist()))
+            )
+            cid = created_id.tolist()
+            imagined: list[tuple[Prediction, ...]] = [()] * n
+            for i in np.flatnonzero(out_i[:, g.OI_NPRED]).tolist():
+                imagined[i] = predictions(ri, mp, out_i[i].tolist(), out_f[i].tolist())
+            return list(
+                zip(
+                    self._ts[a:b].tolist(),
+                    self._ks[a:b].tolist(),
+                    self._ss[a:b].tolist(),
+                    self._poses[a:b],
+                    hyps,
+                    out_f[:, g.OF_H].tolist(),
+                    map(_NONE_IF_NEG.get, cid, cid),
+                    out_i[:, g.OI_RECEPTORS].tolist(),
+                    out_i[:, g.OI_EDGES].tolist(),
+                    imagined,
+                    strict=True,
+                )
+            )
+
+
+class _BatchUpdate(Update):
+    """An Update of a batch: its values are built on first read."""
+
+    __slots__ = ("_batch", "_row")
+
+    def __init__(self, batch: _Batch, row: int) -> None:  # _v is set on first read
+        self._batch = batch
+        self._row = row
+
+    def values(self) -> UpdateValues:
+        try:
+            return self._v
+        except AttributeError:  # not built yet
+            self._v = v = self._batch.values(self._row)
+            return v
+
+
+def batch_updates(
+    store: g.GraphStore,
+    rec_pose: list[Pose | None],
+    ts: np.ndarray,
+    ks: np.ndarray,
+    ss: np.ndarray,
+    poses: list[Pose | None],
+    out_i: np.ndarray,
+    out_f: np.ndarray,
+) -> list[Update]:
+    """One Update per row of a batch's outputs, each built on first read.
+
+    ``rec_pose`` is the learner's list of creation poses by storage row; the
+    arrays must not be written after this call.
+    """
+    batch = _Batch(store, rec_pose, ts, ks, ss, poses, out_i, out_f)
+    with gc_paused():
+        return list(map(_BatchUpdate, repeat(batch, ts.size), range(ts.size)))
