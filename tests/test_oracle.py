@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dtem.core import Learner, Params, Update
+from dtem.core import Learner, Params, ParamsError, Update
 from dtem.core.reference import ReferenceLearner
 from streams import random_walk_events, random_walk_samples
 
@@ -62,6 +62,17 @@ def test_batch_equals_per_call() -> None:
     per_call = [one.feed_event(*e) for e in ev]
     batch = Learner(modality="a").feed_events(t, k, s, pose)
     assert batch == per_call
+
+
+def test_reserve_changes_nothing() -> None:
+    ev = list(random_walk_events(3000, seed=4))
+    t, k, s, pose = (np.array(c) for c in zip(*ev, strict=True))
+    grown, reserved = Learner(modality="a"), Learner(modality="a")
+    reserved.reserve(len(ev))
+    assert reserved.feed_events(t, k, s, pose) == grown.feed_events(t, k, s, pose)
+    assert reserved.to_bytes() == grown.to_bytes()
+    with pytest.raises(ParamsError):
+        reserved.reserve(-1)
 
 
 @pytest.mark.parametrize("seed", [0, 4])

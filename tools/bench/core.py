@@ -50,6 +50,17 @@ def read_all(updates: list[Any]) -> None:
         u.values()
 
 
+def doubling_seconds(snap: bytes) -> float:
+    """Seconds to double a map's receptor and edge storage (a diagnostic: it
+    reaches into the store). Amortized, a doubling costs this over as many
+    new receptors as the map had."""
+    st = Learner.from_bytes(snap)._g
+    gc.collect()
+    t0 = time.perf_counter()
+    st.ensure(receptors=st.rf.shape[1], edges=st.ef.shape[1])
+    return time.perf_counter() - t0
+
+
 def median_rate(fn: Callable[[], int], repeats: int) -> float:
     rates = []
     for _ in range(repeats):
@@ -125,7 +136,14 @@ def bench_events(sizes: list[int], ref_max: int, window: int, repeats: int) -> l
                 assert done == n, (done, n)
             return statistics.median(rates)
 
-        restore = lambda: Learner.from_bytes(snap)  # noqa: E731
+        def restore() -> Learner:
+            # room for the window: whether it happens to straddle a doubling of
+            # the storage is luck; the doubling is measured on its own below
+            x = Learner.from_bytes(snap)
+            x.reserve(n)
+            return x
+
+        row["doubling_s"] = doubling_seconds(snap)
         row["window_events"] = n
         row["numba_batch_events_per_s"] = timed(lambda x: x.feed_events(t, k, s), restore)
         row["numba_batch_read_events_per_s"] = timed(

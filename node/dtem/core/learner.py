@@ -350,6 +350,17 @@ class Learner:
             e = int(st.ei[g.EI_NEXT_IN, e])
         return sorted(out, key=lambda c: -c[2])
 
+    def reserve(self, events: int) -> None:
+        """Make room for ``events`` more events, so that storage does not grow
+        while they run. Growth doubles the map's arrays and copies them (at 1M
+        receptors a pause of a few tenths of a second, docs/performance.md); a
+        replay or a node that knows what is coming can pay for it up front.
+        The map and every result stay the same."""
+        if not isinstance(events, int) or isinstance(events, bool) or events < 0:
+            raise ParamsError(f"events must be a non-negative int, got {events!r}")
+        st = self._g
+        st.ensure(receptors=events, edges=st.edges_per_event() * events)
+
     def stats(self) -> dict[str, int]:
         gs = self._g.gs
         return {
