@@ -195,3 +195,74 @@ def test_pack_gives_the_bytes_of_encode():
     assert w.pack(w.Event, ev) == w.encode(w.Event(**ev))
     pr = {"modality": "a", "t": 2.0, "id": 1, "seq_id": 0, "cls": 3, "activity": 0.5, "kept": True}
     assert w.pack(w.Prediction, pr) == w.encode(w.Prediction(**pr))
+
+
+def _sample_variants() -> list[dict[str, object]]:
+    """Unpacked sample messages: the plain case and ways of leaving it."""
+    x = np.arange(4, dtype="<f8")
+    arr = {"dtype": "<f8", "shape": [4], "data": x.tobytes()}
+    base: dict[str, object] = {"v": w.SCHEMA_VERSION, "type": "sample", "t": 1.5, "x": arr}
+    out = [
+        base,
+        {**base, "pose": [1.0, 2.0, 0.5], "seq": 7},
+        {**base, "pose": [1.0, 2.0, float("nan")]},  # a pose may be NaN (the learner rejects it)
+        {**base, "x": {**arr, "dtype": "<f4", "data": x.astype("<f4").tobytes()}},
+        {**base, "sync": None},
+    ]
+    bad_x = np.array([0.0, np.nan, 1.0, 2.0])
+    for change in [
+        {"t": 2},  # int time: full validation accepts it
+        {"t": float("inf")},
+        {"t": "1.5"},
+        {"seq": -1},
+        {"seq": True},
+        {"seq": 3.0},
+        {"pose": [1, 2, 3]},
+        {"pose": [1.0, 2.0]},
+        {"pose": (1.0, 2.0, 3.0)},
+        {"sync": {"b": 2}},
+        {"extra": 1},
+        {"x": {**arr, "data": bad_x.tobytes()}},
+        {"x": {**arr, "shape": [2, 2]}},
+        {"x": {**arr, "shape": [5]}},
+        {"x": {**arr, "shape": [0], "data": b""}},
+        {"x": {**arr, "dtype": "<i8"}},
+        {"x": {**arr, "dtype": ">f8"}},
+        {"x": {**arr, "more": 1}},
+        {"x": [0.0, 1.0, 2.0, 3.0]},
+    ]:
+        out.append({**base, **change})
+    return out
+
+
+@pytest.mark.parametrize("raw", _sample_variants())
+def test_plain_sample_path_agrees_with_full_validation(raw: dict[str, object]) -> None:
+    """The fast path for plain samples accepts only what full validation
+    accepts, and builds the same sample; everything else takes the full path."""
+    plain = w.plain_sample(raw)
+    try:
+        full = w.Sample.model_validate(raw)
+    except Exception:
+        assert plain is None
+        return
+    if plain is None:
+        return  # not the plain case: decoded by full validation
+    assert (plain.t, plain.pose, plain.seq, plain.sync) == (full.t, full.pose, full.seq, full.sync)
+    assert plain.x.dtype == full.x.dtype and plain.x.shape == full.x.shape
+    assert np.array_equal(plain.x, full.x, equal_nan=True)
+
+
+def test_plain_samples_take_the_fast_path() -> None:
+    x = np.linspace(0.0, 1.0, 90)
+    for sample in [w.Sample(t=3.0, x=x), w.Sample(t=3.0, x=x, pose=(1.0, 2.0, 3.0), seq=4)]:
+        row = w.decode_input(w.encode(sample), (w.Sample, w.Event))
+        assert isinstance(row, w.SampleRow)
+        assert (row.t, row.pose, row.seq) == (sample.t, sample.pose, sample.seq)
+        assert np.array_equal(row.x, x)
+    # what is not plain takes full validation, and its errors
+    synced = w.Sample(t=3.0, x=x, sync={"b": 1})
+    assert isinstance(w.decode_input(w.encode(synced), (w.Sample,)), w.Sample)
+    nan = msgpack.unpackb(w.encode(w.Sample(t=3.0, x=x)))
+    nan["x"]["data"] = np.full(90, np.nan).tobytes()
+    with pytest.raises(InvalidSampleError):
+        w.decode_input(msgpack.packb(nan), (w.Sample,))

@@ -33,7 +33,7 @@ import math
 import unicodedata
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Annotated, Any, ClassVar, Literal, TypeVar
+from typing import Annotated, Any, ClassVar, Literal, NamedTuple, TypeVar
 
 import msgpack
 import numpy as np
@@ -71,6 +71,7 @@ __all__ = [
     "Prediction",
     "Progress",
     "Sample",
+    "SampleRow",
     "Samples",
     "SchemaVersionError",
     "Snapshot",
@@ -82,6 +83,7 @@ __all__ = [
     "check_json_schemas",
     "check_label",
     "decode",
+    "decode_input",
     "encode",
     "json_schemas",
     "pack",
@@ -553,17 +555,70 @@ def pack(cls: type[Message], fields: Mapping[str, Any]) -> bytes:
     )
 
 
-def decode(
-    payload: bytes | bytearray | memoryview,
-    expect: tuple[type[M], ...] | None = None,
-    *,
-    max_size: int | None = MAX_PAYLOAD,
-) -> M:
-    """Validate ``payload`` into a message of one of the ``expect`` types.
+_SAMPLE_KEYS = frozenset({"v", "type", "t", "x", "pose", "seq", "sync"})
+_ARRAY_KEYS = {"dtype", "shape", "data"}
+_FLOAT_SIZES = {"<f8": 8, "<f4": 4}
 
-    Raises an :class:`~dtem.core.errors.InputError` subclass (see the module
-    docstring) whose ``reason`` names what was wrong.
+
+class SampleRow(NamedTuple):
+    """One validated sample as a plain record: a row of a :class:`Samples` batch
+    (validated whole) or a plain :class:`Sample` (:func:`plain_sample`)."""
+
+    t: float
+    x: npt.NDArray[Any]
+    pose: Pose | None
+    seq: int | None
+    sync: None = None
+
+
+def plain_sample(raw: dict[str, Any]) -> SampleRow | None:
+    """The sample in ``raw`` (an unpacked ``sample`` message) as a :class:`SampleRow`,
+    when it is the plain case a sensor sends every few ms: float time, 1-D float
+    array, optional float pose and sequence number, no lock-step counts. Checked
+    without pydantic, whose model costs ~9 µs a sample warm and several times
+    that in a process that slept between samples, on the path to the activity
+    list (docs/performance.md).
+
+    None for anything else, which then goes through full validation and is
+    accepted or rejected there with its reason. It never accepts what full
+    validation rejects (tests/test_schemas.py compares the two).
     """
+    if not raw.keys() <= _SAMPLE_KEYS or raw.get("sync") is not None:
+        return None
+    t, x, pose, seq = raw.get("t"), raw.get("x"), raw.get("pose"), raw.get("seq")
+    if type(t) is not float or not math.isfinite(t):
+        return None
+    if seq is not None and (type(seq) is not int or seq < 0):
+        return None
+    if pose is not None:
+        if type(pose) is not list or len(pose) != 3 or not all(type(c) is float for c in pose):
+            return None
+        pose = (pose[0], pose[1], pose[2])
+    if type(x) is not dict or x.keys() != _ARRAY_KEYS:
+        return None
+    size, shape, data = _FLOAT_SIZES.get(x["dtype"]), x["shape"], x["data"]
+    if (
+        size is None
+        or type(shape) is not list
+        or len(shape) != 1
+        or type(shape[0]) is not int
+        or shape[0] <= 0
+        or type(data) is not bytes
+        or len(data) != shape[0] * size
+    ):
+        return None
+    arr = np.frombuffer(data, dtype=x["dtype"])
+    if not np.isfinite(arr).all():
+        return None
+    return SampleRow(t, arr, pose, seq)
+
+
+def _unpack(
+    payload: bytes | bytearray | memoryview,
+    expect: tuple[type[M], ...] | None,
+    max_size: int | None,
+) -> tuple[type[Message], dict[str, Any]]:
+    """Size, msgpack, schema version and type checks: the message's class and map."""
     if max_size is not None and len(payload) > max_size:
         raise PayloadTooLargeError(f"payload of {len(payload)} bytes exceeds {max_size}")
     try:
@@ -579,8 +634,12 @@ def decode(
     if cls is None or (expect is not None and cls not in expect):
         allowed = [m.TYPE for m in expect] if expect else sorted(MESSAGE_TYPES)
         raise WrongTypeError(f"message type {raw.get('type')!r}, expected one of {allowed}")
+    return cls, raw
+
+
+def _validate(cls: type[Message], raw: dict[str, Any]) -> Message:
     try:
-        return cls.model_validate(raw)  # type: ignore[return-value]
+        return cls.model_validate(raw)
     except ValidationError as exc:
         # errors raised by our own validators keep their type and reason
         for err in exc.errors():
@@ -590,6 +649,37 @@ def decode(
         first = exc.errors()[0]
         where = ".".join(str(p) for p in first["loc"])
         raise MessageError(f"{cls.TYPE}: {where}: {first['msg']}") from None
+
+
+def decode(
+    payload: bytes | bytearray | memoryview,
+    expect: tuple[type[M], ...] | None = None,
+    *,
+    max_size: int | None = MAX_PAYLOAD,
+) -> M:
+    """Validate ``payload`` into a message of one of the ``expect`` types.
+
+    Raises an :class:`~dtem.core.errors.InputError` subclass (see the module
+    docstring) whose ``reason`` names what was wrong.
+    """
+    cls, raw = _unpack(payload, expect, max_size)
+    return _validate(cls, raw)  # type: ignore[return-value]
+
+
+def decode_input(
+    payload: bytes | bytearray | memoryview,
+    expect: tuple[type[M], ...] | None = None,
+    *,
+    max_size: int | None = MAX_PAYLOAD,
+) -> M | SampleRow:
+    """:func:`decode`, except that a plain sample (:func:`plain_sample`) comes
+    back as a :class:`SampleRow`: what a node does with every sample it learns."""
+    cls, raw = _unpack(payload, expect, max_size)
+    if cls is Sample:
+        row = plain_sample(raw)
+        if row is not None:
+            return row
+    return _validate(cls, raw)  # type: ignore[return-value]
 
 
 # --------------------------------------------------------------------- JSON Schema

@@ -111,21 +111,9 @@ class _Kind(enum.IntEnum):
     STOP = 5
 
 
-@dataclass(frozen=True, slots=True)
-class _Row:
-    """One row of a :class:`~dtem.schemas.Samples` batch, learned like a Sample
-    (the batch was validated whole: no pydantic model per row)."""
-
-    t: float
-    x: Any
-    pose: Pose | None
-    seq: int | None
-    sync: None = None
-
-
 _Input = w.Sample | w.Samples | w.Event | w.Landmark
 _INPUT_TYPES: tuple[type[_Input], ...] = (w.Sample, w.Samples, w.Event, w.Landmark)
-_Pending = w.Sample | _Row | w.Event | w.Landmark
+_Pending = w.Sample | w.SampleRow | w.Event | w.Landmark
 
 
 @dataclass
@@ -389,7 +377,7 @@ class MapperNode:
         if s.delete:
             return
         try:
-            msg: _Input = w.decode(s.payload, _INPUT_TYPES, max_size=self.cfg.max_payload)
+            msg = w.decode_input(s.payload, _INPUT_TYPES, max_size=self.cfg.max_payload)
         except InputError as exc:
             self._reject(exc.reason, str(exc), s.key)
             self._done_input(None)
@@ -403,7 +391,7 @@ class MapperNode:
         s0 = msg.seq
         for i, (t, p) in enumerate(zip(ts, poses, strict=True)):
             pose = None if p is None else (p[0], p[1], p[2])
-            row = _Row(t, msg.x[i], pose, None if s0 is None else s0 + i)
+            row = w.SampleRow(t, msg.x[i], pose, None if s0 is None else s0 + i)
             self._queue_input(row, now, s.key)
 
     def _queue_input(self, msg: _Pending, now: float, key: str) -> None:
@@ -510,7 +498,7 @@ class MapperNode:
     def _process(self, msg: _Pending) -> None:
         lrn = self.learner
         try:
-            if isinstance(msg, w.Sample | _Row):
+            if isinstance(msg, w.Sample | w.SampleRow):
                 u = lrn.feed_sample(msg.t, msg.x, msg.pose)
             elif isinstance(msg, w.Event):
                 u = lrn.feed_event(msg.t, msg.cls, msg.similarity, msg.pose)
