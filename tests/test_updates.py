@@ -62,3 +62,23 @@ def test_batch_updates_survive_pickling_and_compare_with_eager_ones() -> None:
     assert pickle.loads(pickle.dumps(batch)) == eager
     assert {hash(u) for u in batch} == {hash(u) for u in eager}
     assert all(isinstance(u, Update) for u in batch)
+
+
+def test_hypothesis_poses_when_only_some_receptors_have_one() -> None:
+    """Receptors created without a pose, then a batch with poses: the batch's
+    hypotheses name both kinds, each with its own creation pose (or None), as
+    the reference records them."""
+    from dtem.core.reference import ReferenceLearner
+    from test_oracle import assert_same
+
+    t, k, s, pose = _stream(800, seed=7)
+    fast, ref = Learner(modality="a"), ReferenceLearner(modality="a")
+    for i in range(400):
+        a, b, c = float(t[i]), int(k[i]), float(s[i])
+        assert_same(fast.feed_event(a, b, c), ref.feed_event(a, b, c), i)
+    batch = fast.feed_events(t[400:], k[400:], s[400:], pose[400:])
+    for j, u in enumerate(batch):
+        i = 400 + j
+        assert_same(u, ref.feed_event(float(t[i]), int(k[i]), float(s[i]), tuple(pose[i])), i)
+    poses = [h.pose for u in batch for h in u.hypotheses]
+    assert None in poses and any(p is not None for p in poses)

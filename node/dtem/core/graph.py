@@ -119,9 +119,15 @@ NGF = 4
     PI_OFF_BUNDLE_N,
 ) = range(10)
 
-# per-event output layout (see GraphStore.out_layout)
+# per-event output layout (see GraphStore.out_layout). Int row: the counts,
+# then m_pub slots for each hypothesis field H_* (so that Python builds a
+# hypothesis from the row alone: on a big map, looking its id up in Python
+# lists costs a cache miss per field), then 2 per imagined event. Float row:
+# continuity, m_pub activities, then 2 per imagined event.
 OI_NHYP, OI_CREATED, OI_RECEPTORS, OI_EDGES, OI_NPRED = range(5)
 OI_FIXED = 5
+H_ROW, H_SENSORS, H_ID, H_SEQ, H_HASPOSE = range(5)
+NH = 5
 OF_H = 0
 OF_FIXED = 1
 
@@ -130,6 +136,18 @@ OF_FIXED = 1
 # beyond _EXP_ONE (exp(-x) < 2**-54): shortcuts that give the same floats.
 _EXP_ZERO = 746.0
 _EXP_ONE = 40.0
+
+
+# ------------------------------------------------------------------ output
+@inlined
+def _hypothesis_out(ri, out_i, m_pub, j, r):
+    """Hypothesis ``j`` of an output row: receptor ``r``'s int fields."""
+    base = OI_FIXED + j
+    out_i[base + H_ROW * m_pub] = r
+    out_i[base + H_SENSORS * m_pub] = ri[RI_SENSORS, r]
+    out_i[base + H_ID * m_pub] = ri[RI_ID, r]
+    out_i[base + H_SEQ * m_pub] = ri[RI_SEQ, r]
+    out_i[base + H_HASPOSE * m_pub] = ri[RI_HASPOSE, r]
 
 
 # ------------------------------------------------------------------ edges
@@ -587,8 +605,7 @@ def _event(
     out_f[OF_H] = gf[GF_H]
     for j in range(nh):
         rr = gs[off_act + j]
-        out_i[OI_FIXED + j] = rr
-        out_i[OI_FIXED + m_pub + j] = ri[RI_SENSORS, rr]
+        _hypothesis_out(ri, out_i, m_pub, j, rr)
         out_f[OF_FIXED + j] = rf[RF_ALPHA, rr]
 
 
@@ -608,7 +625,7 @@ def _feed(
     ):
         return False
     m_pub = pi[PI_MPUB]
-    pred_i = OI_FIXED + 2 * m_pub
+    pred_i = OI_FIXED + NH * m_pub
     pred_f = OF_FIXED + m_pub
     npred = 0
     while gs[G_NEXT_DST] >= 0 and gf[GF_NEXT_T] < t:
@@ -700,7 +717,7 @@ def nearby_kernel(
             out_i[OI_FIXED + i] = r
             nh = min(nh + 1, m_pub)
     for j in range(nh):
-        out_i[OI_FIXED + m_pub + j] = ri[RI_SENSORS, out_i[OI_FIXED + j]]
+        _hypothesis_out(ri, out_i, m_pub, j, out_i[OI_FIXED + j])
     out_i[OI_NHYP] = nh
 
 
@@ -844,7 +861,7 @@ class GraphStore:
     def out_layout(self) -> tuple[int, int]:
         """Widths of the per-event int and float output rows."""
         mp, mi = self.p.m_pub, self.p.max_imagined
-        return OI_FIXED + 2 * mp + 2 * mi, OF_FIXED + mp + 2 * mi
+        return OI_FIXED + NH * mp + 2 * mi, OF_FIXED + mp + 2 * mi
 
 
 def _doubled(cap: int, need: int) -> int:

@@ -53,17 +53,19 @@ class Learner:
         self._g = g.GraphStore(self.params)
         self._remote_index: dict[str, int] = {}
         self._mirror_of: dict[tuple[int, int], int] = {}  # (mod, remote id) -> index
-        # per receptor index, for building hypotheses without touching arrays
-        self._rec_id: list[int] = []
         self._local_at: list[int] = []  # local receptor id -> storage index
-        self._rec_seq: list[int] = []
-        self._rec_pose: list[Pose | None] = []
+        self._rec_pose: list[Pose | None] = []  # creation pose by storage index
         self._nearby_on = self.params.nearby_clusters > 0
         self._m_pub = self.params.m_pub
         self.sample_dim: int | None = None
         self.last_time: float | None = None
         self.samples = 0
         self._wi, self._wf = self._g.out_layout()
+        # where each hypothesis field starts in an output row (graph.H_*)
+        self._hyp_at = tuple(
+            g.OI_FIXED + h * self._m_pub
+            for h in (g.H_ROW, g.H_SENSORS, g.H_ID, g.H_SEQ, g.H_HASPOSE)
+        )
         # the per-call path's buffers: kernel scratch, pose, output rows
         self._one = (
             np.zeros(3),
@@ -124,18 +126,21 @@ class Learner:
         if y is not None and row[g.OI_NHYP] == 0 and self._nearby_on:
             self._nearby(y, k, t, out_i, out_f)
             row, frow = out_i.tolist(), out_f.tolist()
-        rid, rseq, rpose = self._rec_id, self._rec_seq, self._rec_pose
+        rpose = self._rec_pose
         created = row[g.OI_CREATED]
+        created_id = None
         if created >= 0:  # the kernel's new receptor: the next storage index
-            rid.append(len(self._local_at))  # local ids are dense, in order
+            created_id = len(self._local_at)  # local ids are dense, in order
             self._local_at.append(created)
-            rseq.append(int(st.ri[g.RI_SEQ, created]))
             rpose.append(pose)
-        hi, hs, ha = g.OI_FIXED, g.OI_FIXED + self._m_pub, g.OF_FIXED
+        hr, hs, hid, hseq, hpose = self._hyp_at
+        ha = g.OF_FIXED
         hyps = []
         for j in range(row[g.OI_NHYP]):
-            r = row[hi + j]
-            hyps.append(_new_hypothesis((rid[r], rseq[r], frow[ha + j], rpose[r], row[hs + j])))
+            p = rpose[row[hr + j]] if row[hpose + j] else None  # a lookup only if there is one
+            hyps.append(
+                _new_hypothesis((row[hid + j], row[hseq + j], frow[ha + j], p, row[hs + j]))
+            )
         return Update.of(
             (
                 t,
@@ -144,7 +149,7 @@ class Learner:
                 pose,
                 tuple(hyps),
                 frow[g.OF_H],
-                None if created < 0 else rid[created],
+                created_id,
                 row[g.OI_RECEPTORS],
                 row[g.OI_EDGES],
                 predictions(st.ri, self._m_pub, row, frow) if row[g.OI_NPRED] else (),
@@ -244,9 +249,7 @@ class Learner:
             st.grow()
         # receptors the kernel created are consecutive, in event order
         if st.n_receptors > first_new:
-            self._rec_id += st.ri[g.RI_ID, first_new : st.n_receptors].tolist()
             self._local_at += range(first_new, st.n_receptors)
-            self._rec_seq += st.ri[g.RI_SEQ, first_new : st.n_receptors].tolist()
             if has[0]:  # poses were given (for every event)
                 made = np.flatnonzero(out_i[:, g.OI_CREATED] >= 0).tolist()
                 self._rec_pose += map(poses.__getitem__, made)
@@ -291,9 +294,7 @@ class Learner:
                 st.ri[g.RI_SENSORS, idx] = 1
                 st.ri[g.RI_HASPOSE, idx] = 0
                 self._mirror_of[(mod, h.id)] = idx
-                self._rec_id.append(h.id)  # keep the per-receptor lists aligned
-                self._rec_seq.append(h.seq_id)
-                self._rec_pose.append(None)
+                self._rec_pose.append(None)  # kept aligned with storage rows
             st.rf[g.RF_ALPHA, idx] = h.activity
             st.rf[g.RF_T, idx] = tl
             st.ri[g.RI_SEQ, idx] = h.seq_id

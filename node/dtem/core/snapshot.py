@@ -195,9 +195,7 @@ def _index(lrn: Learner) -> None:
     lrn._mirror_of = {
         (int(ri[g.RI_MOD, i]), int(ri[g.RI_ID, i])): i for i in range(n) if ri[g.RI_MOD, i] >= 0
     }
-    lrn._rec_id = ri[g.RI_ID].tolist()
     lrn._local_at = np.flatnonzero(ri[g.RI_MOD] < 0).tolist()  # ids are dense, in order
-    lrn._rec_seq = ri[g.RI_SEQ].tolist()
     lrn._rec_pose = [
         (float(rf[g.RF_PX, i]), float(rf[g.RF_PY, i]), float(rf[g.RF_PTH, i]))
         if ri[g.RI_HASPOSE, i] == 1 and ri[g.RI_MOD, i] < 0

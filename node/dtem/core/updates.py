@@ -58,7 +58,7 @@ def predictions(
     ri: np.ndarray, m_pub: int, row: list[int], frow: list[float]
 ) -> tuple[Prediction, ...]:
     """The events imagined before an event, from its output rows."""
-    pi_, pf_ = g.OI_FIXED + 2 * m_pub, g.OF_FIXED + m_pub
+    pi_, pf_ = g.OI_FIXED + g.NH * m_pub, g.OF_FIXED + m_pub
     return tuple(
         prediction(
             ri,
@@ -69,6 +69,20 @@ def predictions(
         )
         for q in range(row[g.OI_NPRED])
     )
+
+
+def hypothesis_poses(
+    rec_pose: list[Pose | None], rows: np.ndarray, has_pose: np.ndarray
+) -> list[Pose | None]:
+    """Creation poses of the receptors at storage ``rows``: looked up only for
+    those that have one (on a big map each lookup is a cache miss)."""
+    if has_pose.all():
+        return list(map(rec_pose.__getitem__, rows.tolist()))
+    poses: list[Pose | None] = [None] * rows.size
+    if has_pose.any():
+        for i in np.flatnonzero(has_pose).tolist():
+            poses[i] = rec_pose[int(rows[i])]
+    return poses
 
 
 class _Batch:
@@ -110,8 +124,10 @@ class _Batch:
         n = b - a
         nh = out_i[:, g.OI_NHYP]
         taken = np.arange(mp) < nh[:, None]  # (n, m_pub), row-major = event order
-        rows = out_i[:, g.OI_FIXED : g.OI_FIXED + mp][taken]
-        sensors = out_i[:, g.OI_FIXED + mp : g.OI_FIXED + 2 * mp][taken]
+
+        def field(h: int) -> np.ndarray:
+            return out_i[:, g.OI_FIXED + h * mp : g.OI_FIXED + (h + 1) * mp][taken]
+
         acts = out_f[:, g.OF_FIXED : g.OF_FIXED + mp][taken]
         created = out_i[:, g.OI_CREATED]
         created_id = np.where(created >= 0, ri[g.RI_ID, np.maximum(created, 0)], -1)
@@ -121,11 +137,11 @@ class _Batch:
                 map(
                     _new_hypothesis,
                     zip(
-                        ri[g.RI_ID, rows].tolist(),
-                        ri[g.RI_SEQ, rows].tolist(),
+                        field(g.H_ID).tolist(),
+                        field(g.H_SEQ).tolist(),
                         acts.tolist(),
-                        map(self._rec_pose.__getitem__, rows.tolist()),
-                        sensors.tolist(),
+                        hypothesis_poses(self._rec_pose, field(g.H_ROW), field(g.H_HASPOSE)),
+                        field(g.H_SENSORS).tolist(),
                         strict=True,
                     ),
                 )
