@@ -66,7 +66,7 @@ class Learner:
             g.OI_FIXED + h * self._m_pub
             for h in (g.H_ROW, g.H_SENSORS, g.H_ID, g.H_SEQ, g.H_HASPOSE)
         )
-        # the per-call path's buffers: kernel scratch, pose, output rows
+        # the per-call path's buffers: pose, output rows
         self._one = (
             np.zeros(3),
             np.zeros(self._wi, dtype=np.int64),
