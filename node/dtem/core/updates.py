@@ -8,8 +8,9 @@ the Updates of a ``feed_events`` batch are built when first read, :data:`CHUNK`
 rows at a time and column-wise; until then each holds only its row number.
 
 What a late read finds is what the batch produced: the output rows are the
-batch's own arrays, and a receptor's id, sequence, class and creation pose
-never change once it exists (the learner's lists of them only grow).
+batch's own arrays (hypotheses' ids and sequences included), and a
+receptor's id, class and creation pose never change once it exists (the
+learner's list of poses only grows).
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ _NONE_IF_NEG = {-1: None}  # created receptor id, or None (``dict.get(c, c)``)
 
 
 @contextmanager
-def gc_paused() -> Iterator[None]:
+def _gc_paused() -> Iterator[None]:
     """Pause the cyclic GC while building many small acyclic objects: its
     generation-2 passes over a big map otherwise cost as much as the kernel."""
     was = gc.isenabled()
@@ -71,7 +72,7 @@ def predictions(
     )
 
 
-def hypothesis_poses(
+def _hypothesis_poses(
     rec_pose: list[Pose | None], rows: np.ndarray, has_pose: np.ndarray
 ) -> list[Pose | None]:
     """Creation poses of the receptors at storage ``rows``: looked up only for
@@ -132,7 +133,7 @@ class _Batch:
         created = out_i[:, g.OI_CREATED]
         created_id = np.where(created >= 0, ri[g.RI_ID, np.maximum(created, 0)], -1)
         ends = np.cumsum(nh)
-        with gc_paused():
+        with _gc_paused():
             flat = list(
                 map(
                     _new_hypothesis,
@@ -140,7 +141,7 @@ class _Batch:
                         field(g.H_ID).tolist(),
                         field(g.H_SEQ).tolist(),
                         acts.tolist(),
-                        hypothesis_poses(self._rec_pose, field(g.H_ROW), field(g.H_HASPOSE)),
+                        _hypothesis_poses(self._rec_pose, field(g.H_ROW), field(g.H_HASPOSE)),
                         field(g.H_SENSORS).tolist(),
                         strict=True,
                     ),
@@ -203,5 +204,5 @@ def batch_updates(
     arrays must not be written after this call.
     """
     batch = _Batch(store, rec_pose, ts, ks, ss, poses, out_i, out_f)
-    with gc_paused():
+    with _gc_paused():
         return list(map(_BatchUpdate, repeat(batch, ts.size), range(ts.size)))
