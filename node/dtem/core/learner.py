@@ -23,7 +23,7 @@ from .inputs import MAX_CLASS, check_event, check_pose, check_remote, check_time
 from .params import Params
 from .preprocess import Preprocessor, check_sample
 from .types import Hypothesis, Pose, Prediction, RemoteHypothesis, Update
-from .updates import batch_updates, prediction, predictions
+from .updates import Batch, prediction, predictions
 
 __all__ = ["Learner"]
 
@@ -255,7 +255,7 @@ class Learner:
                 self._rec_pose += map(poses.__getitem__, made)
             else:
                 self._rec_pose += repeat(None, st.n_receptors - first_new)
-        return batch_updates(st, self._rec_pose, ts, ks, ss, poses, out_i, out_f)
+        return Batch(st, self._rec_pose, ts, ks, ss, poses, out_i, out_f).updates()
 
     def feed_remote(
         self,

@@ -26,7 +26,7 @@ import numpy as np
 from . import graph as g
 from .types import Hypothesis, Pose, Prediction, Update, UpdateValues
 
-__all__ = ["CHUNK", "batch_updates", "prediction", "predictions"]
+__all__ = ["CHUNK", "Batch", "prediction", "predictions"]
 
 CHUNK = 64
 """Rows built together on the first read of any of them."""
@@ -86,8 +86,12 @@ def _hypothesis_poses(
     return poses
 
 
-class _Batch:
-    """The output rows of one ``feed_events`` call, and the values built so far."""
+class Batch:
+    """The output rows of one ``feed_events`` call, and the values built so far.
+
+    ``rec_pose`` is the learner's list of creation poses by storage row; the
+    arrays must not be written after the batch is made.
+    """
 
     __slots__ = ("_ks", "_m_pub", "_of", "_oi", "_poses", "_rec_pose", "_ss", "_store", "_ts", "_v")
 
@@ -106,6 +110,12 @@ class _Batch:
         self._ts, self._ks, self._ss, self._poses = ts, ks, ss, poses
         self._oi, self._of = out_i, out_f
         self._v: list[UpdateValues | None] = [None] * ts.size
+
+    def updates(self) -> list[Update]:
+        """One Update per row, each built on first read."""
+        n = len(self._v)
+        with _gc_paused():
+            return list(map(_BatchUpdate, repeat(self, n), range(n)))
 
     def values(self, i: int) -> UpdateValues:
         v = self._v[i]
@@ -176,7 +186,7 @@ class _BatchUpdate(Update):
 
     __slots__ = ("_batch", "_row")
 
-    def __init__(self, batch: _Batch, row: int) -> None:  # _v is set on first read
+    def __init__(self, batch: Batch, row: int) -> None:  # _v is set on first read
         self._batch = batch
         self._row = row
 
@@ -186,23 +196,3 @@ class _BatchUpdate(Update):
         except AttributeError:  # not built yet
             self._v = v = self._batch.values(self._row)
             return v
-
-
-def batch_updates(
-    store: g.GraphStore,
-    rec_pose: list[Pose | None],
-    ts: np.ndarray,
-    ks: np.ndarray,
-    ss: np.ndarray,
-    poses: list[Pose | None],
-    out_i: np.ndarray,
-    out_f: np.ndarray,
-) -> list[Update]:
-    """One Update per row of a batch's outputs, each built on first read.
-
-    ``rec_pose`` is the learner's list of creation poses by storage row; the
-    arrays must not be written after this call.
-    """
-    batch = _Batch(store, rec_pose, ts, ks, ss, poses, out_i, out_f)
-    with _gc_paused():
-        return list(map(_BatchUpdate, repeat(batch, ts.size), range(ts.size)))
