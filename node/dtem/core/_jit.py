@@ -8,8 +8,8 @@ Three decorators, by what a function does with arrays:
 - :func:`kernel` may allocate (numba's reference counting on);
 - :func:`borrowing_kernel` only reads and writes the arrays it is given. It is
   compiled without reference counting, which otherwise costs two atomic
-  operations per array argument on every call (a third of an event's time,
-  measured: docs/performance.md); numba refuses to compile an allocation in
+  operations per array argument on every call (the hottest code of an event
+  in perf: docs/performance.md); numba refuses to compile an allocation in
   it, so the promise is checked;
 - :func:`inlined` helpers are pasted into each caller in numba's IR: no call,
   no copying of array structs onto the stack. For the small functions an
