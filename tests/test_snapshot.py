@@ -96,6 +96,32 @@ def test_unknown_format_or_version_is_rejected(snapshot: bytes, field: str, valu
         Learner.from_bytes(msgpack.packb(doc))
 
 
+def _with_array(snapshot: bytes, name: str, fn) -> bytes:  # type: ignore[no-untyped-def]
+    """The snapshot with array ``name`` replaced by ``fn(array)``, checksum intact."""
+    import zlib
+
+    import numpy as np
+
+    doc = msgpack.unpackb(snapshot)
+    body = msgpack.unpackb(doc["body"])
+    a = body["arrays"][name]
+    arr = fn(np.frombuffer(a["data"], dtype=a["dtype"]).reshape(a["shape"]))
+    body["arrays"][name] = {"dtype": a["dtype"], "shape": list(arr.shape), "data": arr.tobytes()}
+    doc["body"] = msgpack.packb(body)
+    doc["crc32"] = zlib.crc32(doc["body"])
+    return msgpack.packb(doc)  # type: ignore[no-any-return]
+
+
+@pytest.mark.parametrize("name", ["rf", "ri", "ef", "ei"])
+def test_arrays_of_the_wrong_shape_are_rejected(snapshot: bytes, name: str) -> None:
+    """A well-formed, checksummed snapshot whose receptor or edge arrays lack a
+    row: refused with a reason, not read into the records."""
+    bad = _with_array(snapshot, name, lambda a: a[:-1])
+    with pytest.raises(CorruptSnapshotError, match=r"wrong shape|do not match"):
+        Learner.from_bytes(bad)
+    assert Learner.from_bytes(_with_array(snapshot, name, lambda a: a)).to_bytes() == snapshot
+
+
 @pytest.mark.parametrize("data", [b"", b"garbage", msgpack.packb([1, 2, 3]), "text"])
 def test_garbage_is_rejected(data: object) -> None:
     with pytest.raises(SnapshotError):
@@ -131,3 +157,19 @@ def test_version_1_snapshot_is_read_and_continues_exactly() -> None:
     t = t + 1000.0
     assert old.feed_events(t, k, s, pose) == fresh.feed_events(t, k, s, pose)
     assert old.to_bytes() == fresh.to_bytes()
+
+
+def test_version_2_snapshot_of_an_earlier_build_is_read_and_rewritten_identically() -> None:
+    """tests/data/map-v2.msgpack was written by commit 6df07b6, before receptors
+    and edges became cache-line records in memory: the format did not change,
+    so this build reads it and writes the very same bytes."""
+    from pathlib import Path
+
+    data = (Path(__file__).parent / "data" / "map-v2.msgpack").read_bytes()
+    old = Learner.from_bytes(data)
+    fresh = Learner(Params(), modality="v2test")
+    fresh.feed_events(*_v1_stream(400, 7))
+    assert old.to_bytes() == data == fresh.to_bytes()
+    t, k, s, pose = _v1_stream(600, 8)
+    t = t + 1000.0
+    assert old.feed_events(t, k, s, pose) == fresh.feed_events(t, k, s, pose)

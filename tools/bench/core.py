@@ -129,9 +129,9 @@ def bench_events(sizes: list[int], ref_max: int, window: int, repeats: int) -> l
                 st.ensure(receptors=n, edges=st.edges_per_event() * n, max_cls=int(k.max()))
                 wi, wf = st.out_layout()
                 oi, of = np.empty((n, wi), dtype=np.int64), np.empty((n, wf))
-                pa, has = np.zeros((n, 3)), np.zeros(n, dtype=np.int64)
+                has = np.zeros(n, dtype=np.int64)
                 t0 = time.perf_counter()
-                done = g.feed_events_kernel(*st.arrays(), t, k, s, pa, has, oi, of)
+                done = g.feed_events_kernel(*st.arrays(), t, k, s, has, oi, of)
                 rates.append(n / (time.perf_counter() - t0))
                 assert done == n, (done, n)
             return statistics.median(rates)
@@ -220,8 +220,9 @@ def bench_memory_and_snapshot(edges: int) -> dict[str, Any]:
         lrn.feed_events(t, k, s)
         seed, t_end = seed + 1, float(t[-1])
     st = lrn._g
-    per_receptor = sum(a.itemsize * a.shape[0] for a in (st.rf, st.ri))
-    per_edge = sum(a.itemsize * a.shape[0] for a in (st.ef, st.ei))
+    # a record is both views of one memory: its float view's column is the record
+    per_receptor = st.rf.strides[1]
+    per_edge = st.ef.strides[1]
     saves, loads, size = [], [], 0
     for _ in range(3):
         t0 = time.perf_counter()

@@ -1,18 +1,20 @@
 """The temporal event graph (ALGORITHM §3–§5) as numba kernels.
 
-Storage is struct-of-arrays, one row per field (``rf[RF_T, i]`` is the
-trigger time of receptor ``i``), grown by doubling in :class:`GraphStore`.
-The arrays are stored in Fortran order, so the fields of one receptor (or one
-edge) lie side by side in memory: an event visits a handful of receptors
-scattered over a big map, and each visit then costs one or two cache lines
-instead of one per field (docs/performance.md).
+Storage is records of fields, one record per receptor or edge, each starting
+on a cache line and seen through two Fortran-order views of its memory, one
+per type: ``rf[RF_T, i]`` is the trigger time of receptor ``i``,
+``ri[RI_N, i]`` its last event, grown by doubling in :class:`GraphStore`. An
+event visits a few dozen receptors and edges scattered over a big map, and
+then waits on the memory for each: a visit costs one cache line, as the
+fields it reads share one (docs/performance.md).
 
-- receptors ``rf`` (float64, ``NRF × cap``) and ``ri`` (int64, ``NRI × cap``),
-  local receptors and cross-mirror receptors alike (``RI_MOD`` ≥ 0 for a mirror);
-- edges ``ef`` (float64, ``NEF × cap``) and ``ei`` (int32, ``NEI × cap``), each
-  edge on two doubly linked lists, its source's outputs and its target's
-  inputs, kept in creation order like the reference's Python lists; freed
-  slots are reused through a free list. 5·8 + 6·4 = 64 bytes per edge;
+- receptors ``rf``/``ri`` (float64/int64, 16 words, 128 bytes): local
+  receptors and cross-mirror receptors alike (``RI_MOD`` ≥ 0 for a mirror).
+  Creation poses are kept by the Learner, not here;
+- edges ``ef``/``ei`` (float64/int32, 64 bytes: 5 floats, 6 ints), each edge
+  on two doubly linked lists, its source's outputs and its target's inputs,
+  kept in creation order like the reference's Python lists; freed slots are
+  reused through a free list;
 - ``cls_tab`` (int64, ``3 × n_classes``): start, count and capacity of each
   class's block in ``members`` (int64), which lists the class's receptors in
   creation order. A full block moves to the end of ``members`` with twice its
@@ -29,33 +31,46 @@ parameters into ``pf``/``pi``. Every decision mirrors
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
 from ._jit import borrowing_kernel, inlined, kernel
 from .params import Params
 
-# receptor fields
-RF_ALPHA, RF_S, RF_T, RF_PX, RF_PY, RF_PTH = range(6)
-NRF = 6
+# Receptor records: 16 words (128 bytes, two cache lines) seen as float64
+# (``rf``) and as int64 (``ri``); the field number is the word. What an event
+# reads of a receptor, as a class member or as an edge's source, lies in the
+# first line.
+REC_WORDS = 16
+RF_ALPHA, RF_T, RF_S = range(3)
 (
-    RI_CLS,
     RI_N,
+    RI_FIRST_IN,
+    RI_FIRST_OUT,
+    RI_MOD,
+    RI_SENSORS,
+    # second line
+    RI_CLS,
     RI_ID,
     RI_SEQ,
-    RI_MOD,
-    RI_FIRST_IN,
     RI_LAST_IN,
-    RI_FIRST_OUT,
     RI_LAST_OUT,
-    RI_SENSORS,
     RI_HASPOSE,
-) = range(11)
-NRI = 11
-# edge fields
+) = range(3, 14)
+# the fields in the order of the snapshot format (its version 2)
+RF_FIELDS = (RF_ALPHA, RF_S, RF_T)
+RI_FIELDS = (
+    RI_CLS, RI_N, RI_ID, RI_SEQ, RI_MOD, RI_FIRST_IN, RI_LAST_IN, RI_FIRST_OUT, RI_LAST_OUT,
+    RI_SENSORS, RI_HASPOSE,
+)  # fmt: skip
+# Edge records: 8 words (64 bytes, one cache line): float64 words (``ef``),
+# and an int32 view (``ei``) whose fields follow the floats
+EDGE_WORDS = 8
 EF_DELTA, EF_SIGMA, EF_OMEGA, EF_LAM, EF_TAU = range(5)
 NEF = 5
-EI_SRC, EI_DST, EI_NEXT_IN, EI_PREV_IN, EI_NEXT_OUT, EI_PREV_OUT = range(6)
+EI_SRC, EI_DST, EI_NEXT_IN, EI_PREV_IN, EI_NEXT_OUT, EI_PREV_OUT = range(10, 16)
+EI_FIRST = EI_SRC
 NEI = 6
 # global int state
 (
@@ -431,26 +446,20 @@ def _touch(rf, ri, ef, ei, members, start, count):
     acc = 0.0
     for j in range(start, start + count):
         r = members[j]
-        # first and last field of each record: a record may straddle two lines
-        acc += rf[RF_ALPHA, r] + rf[RF_PTH, r] + ri[RI_CLS, r] + ri[RI_HASPOSE, r]
+        # an edge is one cache line, and what step 2 reads of a receptor too
         e = ri[RI_FIRST_IN, r]
         while e >= 0:
-            src = ei[EI_SRC, e]
-            acc += rf[RF_ALPHA, src] + rf[RF_T, src] + ri[RI_MOD, src]
-            acc += ef[EF_DELTA, e] + ef[EF_TAU, e] + ei[EI_PREV_OUT, e]
+            acc += rf[RF_ALPHA, ei[EI_SRC, e]]
             e = ei[EI_NEXT_IN, e]
         e = ri[RI_FIRST_OUT, r]
         while e >= 0:
-            acc += ef[EF_DELTA, e] + ef[EF_TAU, e] + ei[EI_DST, e] + ei[EI_PREV_OUT, e]
             e = ei[EI_NEXT_OUT, e]
     return acc
 
 
 # ------------------------------------------------------------------ §3.1
 @inlined
-def _event(
-    rf, ri, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, t, k, s, pose, has_pose, out_i, out_f
-):
+def _event(rf, ri, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, t, k, s, has_pose, out_i, out_f):
     gs[G_N] += 1
     n_ev = gs[G_N]
     off_act = pi[PI_OFF_ACT]
@@ -541,8 +550,7 @@ def _event(
             created = gs[G_NREC]
             gs[G_NREC] += 1
             c = created
-            for f in range(NRF):
-                rf[f, c] = 0.0
+            rf[RF_ALPHA, c] = 0.0
             rf[RF_S, c] = s
             rf[RF_T, c] = t
             ri[RI_CLS, c] = k
@@ -555,11 +563,7 @@ def _event(
             ri[RI_FIRST_OUT, c] = -1
             ri[RI_LAST_OUT, c] = -1
             ri[RI_SENSORS, c] = 1
-            ri[RI_HASPOSE, c] = has_pose
-            if has_pose:
-                rf[RF_PX, c] = pose[0]
-                rf[RF_PY, c] = pose[1]
-                rf[RF_PTH, c] = pose[2]
+            ri[RI_HASPOSE, c] = has_pose  # the pose itself is the Learner's
             _join_class(cls_tab, members, gs, k, c)
             gs[G_NLOCAL] += 1
             if gs[G_L] >= 0:
@@ -610,9 +614,7 @@ def _event(
 
 
 @inlined
-def _feed(
-    rf, ri, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, t, k, s, pose, has_pose, out_i, out_f
-):
+def _feed(rf, ri, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, t, k, s, has_pose, out_i, out_f):
     """One event, after imagining the anticipated events due strictly before
     its time (§4, written to its output row); False, untouched, when the
     storage lacks room for it."""
@@ -636,24 +638,20 @@ def _feed(
         out_i[pred_i + 2 * npred + 1] = 1 if kept else 0
         npred += 1
     out_i[OI_NPRED] = npred
-    _event(
-        rf, ri, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, t, k, s, pose, has_pose, out_i,
-        out_f,
-    )  # fmt: skip
+    _event(rf, ri, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, t, k, s, has_pose, out_i, out_f)
     return True
 
 
 @borrowing_kernel
 def feed_events_kernel(
-    rf, ri, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, ts, ks, ss, poses, has_pose, out_i,
-    out_f,
-):  # fmt: skip
+    rf, ri, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, ts, ks, ss, has_pose, out_i, out_f
+):
     """Process events in order until done or out of room; returns how many.
     ``xmax`` is scratch of ``max_modalities`` floats."""
     for i in range(ts.shape[0]):
         if not _feed(
             rf, ri, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, ts[i], ks[i], ss[i],
-            poses[i], has_pose[i], out_i[i], out_f[i],
+            has_pose[i], out_i[i], out_f[i],
         ):  # fmt: skip
             return i
     return ts.shape[0]
@@ -661,13 +659,12 @@ def feed_events_kernel(
 
 @borrowing_kernel
 def feed_one_kernel(
-    rf, ri, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, pose, t, k, s, has_pose, out_i, out_f
+    rf, ri, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, t, k, s, has_pose, out_i, out_f
 ):
     """One event from scalars (the per-call path: no input arrays to fill)."""
     return _feed(
-        rf, ri, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, t, k, s, pose, has_pose, out_i,
-        out_f,
-    )  # fmt: skip
+        rf, ri, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, t, k, s, has_pose, out_i, out_f
+    )
 
 
 @borrowing_kernel
@@ -789,10 +786,8 @@ class GraphStore:
         self.gf[GF_LAST_T] = -math.inf
         self.gf[GF_NEXT_T] = math.nan
         self.gf[GF_NEXT_EXPECT] = math.nan
-        self.rf = np.zeros((NRF, rec_cap), dtype=np.float64, order="F")
-        self.ri = np.full((NRI, rec_cap), -1, dtype=np.int64, order="F")
-        self.ef = np.zeros((NEF, edge_cap), dtype=np.float64, order="F")
-        self.ei = np.full((NEI, edge_cap), -1, dtype=np.int32, order="F")
+        self.rf, self.ri = _receptor_records(rec_cap)
+        self.ef, self.ei = _edge_records(edge_cap)
         self.cls_tab = np.zeros((3, 64), dtype=np.int64, order="F")
         self.members = np.full(4 * rec_cap, -1, dtype=np.int64)
         # scratch for the kernels: one activity per remote modality
@@ -828,12 +823,10 @@ class GraphStore:
         need = self.n_receptors + receptors
         if need > self.rf.shape[1]:
             cap = _doubled(self.rf.shape[1], need)
-            self.rf = _widen(self.rf, cap, 0.0)
-            self.ri = _widen(self.ri, cap, -1)
+            self.rf, self.ri = _widened(self.ri, cap, _receptor_records)
         if edges > self.free_edges():
             cap = _doubled(self.ef.shape[1], int(self.gs[G_HWM]) + edges)
-            self.ef = _widen(self.ef, cap, 0.0)
-            self.ei = _widen(self.ei, cap, -1)
+            self.ef, self.ei = _widened(self.ei, cap, _edge_records)
         if max_cls >= self.cls_tab.shape[1]:
             self.cls_tab = _widen(self.cls_tab, _doubled(self.cls_tab.shape[1], max_cls + 1), 0)
         # a class block may move on each new receptor: room for that, twice over
@@ -855,6 +848,36 @@ class GraphStore:
             max_cls=max_cls,
         )
 
+    # the fields apart, in the snapshot's order ---------------------------------
+    def receptor_fields(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """Float (``RF_FIELDS`` × n) and int (``RI_FIELDS`` × n) fields of the
+        first n receptors."""
+        return self.rf[RF_FIELDS, :n], self.ri[RI_FIELDS, :n]
+
+    def set_receptors(self, rf: np.ndarray, ri: np.ndarray, cap: int) -> None:
+        """Room for ``cap`` receptors, the first ones holding the fields
+        ``rf`` and ``ri`` (as :meth:`receptor_fields` gives them)."""
+        n = rf.shape[1]
+        self.rf, self.ri = _receptor_records(cap)
+        self.rf[RF_FIELDS, :n] = rf
+        self.ri[RI_FIELDS, :n] = ri
+
+    def clear_receptor(self, r: int) -> None:
+        """Receptor slot ``r`` as a new one: floats 0, links and ints -1."""
+        self.rf[RF_FIELDS, r] = 0.0
+        self.ri[RI_FIELDS, r] = -1
+
+    def edge_fields(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """Float (NEF × n) and int (NEI × n) fields of the first n edge slots."""
+        return self.ef[:NEF, :n], self.ei[EI_FIRST:, :n]
+
+    def set_edges(self, ef: np.ndarray, ei: np.ndarray, cap: int) -> None:
+        """Room for ``cap`` edges, the first ones holding ``ef`` and ``ei``."""
+        n = ef.shape[1]
+        self.ef, self.ei = _edge_records(cap)
+        self.ef[:NEF, :n] = ef
+        self.ei[EI_FIRST:, :n] = ei
+
     def edges_per_event(self) -> int:
         return 3 + int(self.gs[G_NMODS]) * self.p.bundle
 
@@ -862,6 +885,39 @@ class GraphStore:
         """Widths of the per-event int and float output rows."""
         mp, mi = self.p.m_pub, self.p.max_imagined
         return OI_FIXED + NH * mp + 2 * mi, OF_FIXED + mp + 2 * mi
+
+
+def _records(cap: int, words: int, ints: type) -> tuple[np.ndarray, np.ndarray]:
+    """``cap`` records of ``words`` float64 words starting on cache lines (64
+    bytes), as Fortran-order views of one memory: float64 (words × cap) and
+    ``ints`` (words·8/itemsize × cap). Fields of one record lie side by side,
+    so a visit reads the lines its fields are on, and no more."""
+    raw = np.empty(cap * words + 8, dtype=np.float64)
+    skip = (-raw.ctypes.data % 64) // 8
+    rec = raw[skip : skip + cap * words].reshape(cap, words)
+    return rec.T, rec.view(ints).T
+
+
+def _receptor_records(cap: int) -> tuple[np.ndarray, np.ndarray]:
+    rf, ri = _records(cap, REC_WORDS, np.int64)
+    rf[RF_FIELDS, :] = 0.0
+    ri[RI_FIELDS, :] = -1
+    return rf, ri
+
+
+def _edge_records(cap: int) -> tuple[np.ndarray, np.ndarray]:
+    ef, ei = _records(cap, EDGE_WORDS, np.int32)
+    ef[:NEF] = 0.0
+    ei[EI_FIRST:] = -1
+    return ef, ei
+
+
+def _widened(ints: np.ndarray, cap: int, records: Any) -> tuple[np.ndarray, np.ndarray]:
+    """New records of ``cap`` slots holding the old ones: copied whole through
+    the int view, so every word keeps its bits."""
+    f, i = records(cap)
+    i[:, : ints.shape[1]] = ints
+    return f, i
 
 
 def _doubled(cap: int, need: int) -> int:

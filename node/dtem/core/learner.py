@@ -66,12 +66,8 @@ class Learner:
             g.OI_FIXED + h * self._m_pub
             for h in (g.H_ROW, g.H_SENSORS, g.H_ID, g.H_SEQ, g.H_HASPOSE)
         )
-        # the per-call path's buffers: pose, output rows
-        self._one = (
-            np.zeros(3),
-            np.zeros(self._wi, dtype=np.int64),
-            np.zeros(self._wf),
-        )
+        # the per-call path's output rows
+        self._one = (np.zeros(self._wi, dtype=np.int64), np.zeros(self._wf))
 
     # ------------------------------------------------------------- inputs
     @property
@@ -116,11 +112,9 @@ class Learner:
         in one frame: at ~10 µs a call, every Python call counts.
         """
         st = self._g
-        pa, out_i, out_f = self._one
-        if pose is not None:
-            pa[:] = pose
+        out_i, out_f = self._one
         has = 0 if pose is None else 1
-        while not g.feed_one_kernel(*st.arrays(), pa, t, k, s, has, out_i, out_f):
+        while not g.feed_one_kernel(*st.arrays(), t, k, s, has, out_i, out_f):
             st.grow(max_cls=k)
         row, frow = out_i.tolist(), out_f.tolist()
         if y is not None and row[g.OI_NHYP] == 0 and self._nearby_on:
@@ -204,7 +198,6 @@ class Learner:
             raise InvalidSampleError("similarities must be in [0, 1]")
         if pose is None:
             poses: list[Pose | None] = [None] * n
-            pa = np.zeros((n, 3), dtype=np.float64)
             has = np.zeros(n, dtype=np.int64)
         else:
             pa = np.ascontiguousarray(pose, dtype=np.float64)
@@ -213,7 +206,7 @@ class Learner:
             poses = [(a, b, c) for a, b, c in pa.tolist()]
             has = np.ones(n, dtype=np.int64)
         self.last_time = float(ts[-1])
-        return self._run(ts, ks, ss, poses, pa, has)
+        return self._run(ts, ks, ss, poses, has)
 
     def _run(
         self,
@@ -221,7 +214,6 @@ class Learner:
         ks: np.ndarray,
         ss: np.ndarray,
         poses: list[Pose | None],
-        pa: np.ndarray,
         has: np.ndarray,
     ) -> list[Update]:
         st = self._g
@@ -238,7 +230,6 @@ class Learner:
                     ts[done:],
                     ks[done:],
                     ss[done:],
-                    pa[done:],
                     has[done:],
                     out_i[done:],
                     out_f[done:],
@@ -285,9 +276,7 @@ class Learner:
             if idx is None:
                 idx = st.n_receptors
                 st.gs[g.G_NREC] += 1
-                st.rf[:, idx] = 0.0
-                st.ri[:, idx] = -1
-                st.ri[g.RI_CLS, idx] = -1
+                st.clear_receptor(idx)
                 st.ri[g.RI_N, idx] = 0
                 st.ri[g.RI_ID, idx] = h.id
                 st.ri[g.RI_MOD, idx] = mod

@@ -11,7 +11,10 @@ Arrays in the body are ``{"dtype": str, "shape": [..], "data": <bin>}``
 (little-endian). The header can be read without the body
 (:func:`read_header`), e.g. to list maps. Only the live part of each array
 is stored; capacities are not part of the state, nor are the class blocks,
-which are rebuilt from the receptors' classes. Version 2 dropped the class
+which are rebuilt from the receptors' classes. Receptors are ``rf`` (rows:
+activity, stimulation, trigger time, creation pose x, y, θ) and ``ri`` (rows
+in the order of ``graph.RI_FIELDS``), edges ``ef`` and ``ei`` (``graph``'s
+``EF_*`` and ``EI_*`` order). Version 2 dropped the class
 linked list of version 1 (``RI_NEXT_CLS``, receptor row 9, and ``cls_tab``);
 version 1 snapshots are still read.
 
@@ -34,6 +37,7 @@ from .params import Params
 
 if TYPE_CHECKING:
     from .learner import Learner
+    from .types import Pose
 
 __all__ = ["FORMAT", "VERSION", "decode", "encode", "read_header"]
 
@@ -66,10 +70,10 @@ def encode(lrn: Learner) -> bytes:
     st = lrn._g
     nrec, hwm = st.n_receptors, int(st.gs[g.G_HWM])
     arrays: dict[str, np.ndarray] = {
-        "rf": st.rf[:, :nrec],
-        "ri": st.ri[:, :nrec],
-        "ef": st.ef[:, :hwm],
-        "ei": st.ei[:, :hwm],
+        "rf": np.vstack((st.receptor_fields(nrec)[0], _pose_rows(lrn._rec_pose))),
+        "ri": st.receptor_fields(nrec)[1],
+        "ef": st.edge_fields(hwm)[0],
+        "ei": st.edge_fields(hwm)[1],
         "gs": st.gs,
         "gf": st.gf,
     }
@@ -150,10 +154,14 @@ def decode(data: bytes) -> Learner:
         hwm = arrays["ef"].shape[1]
         st.gs = arrays["gs"].astype(np.int64)
         st.gf = arrays["gf"].astype(np.float64)
-        st.rf = g._widen(arrays["rf"], g._doubled(64, max(nrec, 1)), 0.0)
-        st.ri = g._widen(arrays["ri"], g._doubled(64, max(nrec, 1)), -1)
-        st.ef = g._widen(arrays["ef"], g._doubled(128, max(hwm, 1)), 0.0)
-        st.ei = g._widen(arrays["ei"].astype(np.int32), g._doubled(128, max(hwm, 1)), -1)
+        rf, ri = arrays["rf"], arrays["ri"]
+        if rf.shape[0] != len(g.RF_FIELDS) + 3 or ri.shape != (len(g.RI_FIELDS), nrec):
+            raise CorruptSnapshotError("snapshot receptor arrays have the wrong shape")
+        if arrays["ef"].shape[0] != g.NEF or arrays["ei"].shape != (g.NEI, hwm):
+            raise CorruptSnapshotError("snapshot edge arrays have the wrong shape")
+        st.set_receptors(rf[: len(g.RF_FIELDS)], ri, g._doubled(64, max(nrec, 1)))
+        st.set_edges(arrays["ef"], arrays["ei"], g._doubled(128, max(hwm, 1)))
+        poses = rf[len(g.RF_FIELDS) :]
         # blocks of caps 4, 8, ... take at most 4 slots per receptor
         st.members = np.full(g._doubled(256, 4 * nrec + 64), -1, dtype=np.int64)
         st.ensure(max_cls=int(st.ri[g.RI_CLS, :nrec].max(initial=0)))
@@ -183,22 +191,30 @@ def decode(data: bytes) -> Learner:
         if isinstance(exc, CorruptSnapshotError | SnapshotVersionError):
             raise
         raise CorruptSnapshotError(f"snapshot content is damaged: {exc}") from exc
-    _index(lrn)
+    _index(lrn, poses)
     return lrn
 
 
-def _index(lrn: Learner) -> None:
-    """Rebuild the Python-side indexes (mirrors, hypothesis fields) from the arrays."""
+def _index(lrn: Learner, poses: np.ndarray) -> None:
+    """Rebuild the Python-side indexes (mirrors, creation poses) from the arrays."""
     st = lrn._g
     n = st.n_receptors
-    ri, rf = st.ri[:, :n], st.rf[:, :n]
+    ri = st.ri[:, :n]
     lrn._mirror_of = {
         (int(ri[g.RI_MOD, i]), int(ri[g.RI_ID, i])): i for i in range(n) if ri[g.RI_MOD, i] >= 0
     }
     lrn._local_at = np.flatnonzero(ri[g.RI_MOD] < 0).tolist()  # ids are dense, in order
+    xs, ys, ths = poses.tolist()
     lrn._rec_pose = [
-        (float(rf[g.RF_PX, i]), float(rf[g.RF_PY, i]), float(rf[g.RF_PTH, i]))
-        if ri[g.RI_HASPOSE, i] == 1 and ri[g.RI_MOD, i] < 0
-        else None
+        (xs[i], ys[i], ths[i]) if ri[g.RI_HASPOSE, i] == 1 and ri[g.RI_MOD, i] < 0 else None
         for i in range(n)
     ]
+
+
+def _pose_rows(rec_pose: list[Pose | None]) -> np.ndarray:
+    """Creation poses as the format's three receptor rows (0 where none)."""
+    rows = np.zeros((3, len(rec_pose)))
+    for i, p in enumerate(rec_pose):
+        if p is not None:
+            rows[:, i] = p
+    return rows
