@@ -221,7 +221,7 @@ def bench_memory_and_snapshot(edges: int) -> dict[str, Any]:
         seed, t_end = seed + 1, float(t[-1])
     st = lrn._g
     # a record is both views of one memory: its float view's column is the record
-    per_receptor = st.rf.strides[1]
+    per_receptor = st.rf.strides[1] + st.rl.strides[1]  # and the list tails apart
     per_edge = st.ef.strides[1]
     saves, loads, size = [], [], 0
     for _ in range(3):

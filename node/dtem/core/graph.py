@@ -1,17 +1,19 @@
 """The temporal event graph (ALGORITHM §3–§5) as numba kernels.
 
-Storage is records of fields, one record per receptor or edge, each starting
-on a cache line and seen through two Fortran-order views of its memory, one
-per type: ``rf[RF_T, i]`` is the trigger time of receptor ``i``,
-``ri[RI_N, i]`` its last event, grown by doubling in :class:`GraphStore`. An
-event visits a few dozen receptors and edges scattered over a big map, and
-then waits on the memory for each: a visit costs one cache line, as the
-fields it reads share one (docs/performance.md).
+Storage is records of fields, one 64-byte record per receptor or edge, each
+on its own cache line and seen through two Fortran-order views of its
+memory, float64 and int32: ``rf[RF_T, i]`` is the trigger time of receptor
+``i``, ``ri[RI_CLS, i]`` its class; grown by doubling in :class:`GraphStore`.
+An event visits a few dozen receptors and edges scattered over a big map and
+waits on the memory for each: a visit costs one cache line, the fields it
+reads sharing one (docs/performance.md).
 
-- receptors ``rf``/``ri`` (float64/int64, 16 words, 128 bytes): local
-  receptors and cross-mirror receptors alike (``RI_MOD`` ≥ 0 for a mirror).
-  Creation poses are kept by the Learner, not here;
-- edges ``ef``/``ei`` (float64/int32, 64 bytes: 5 floats, 6 ints), each edge
+- receptors ``rf``/``ri`` (4 floats, 8 ints) and their list tails ``rl``
+  (int32, ``2 × cap``, read only to append an edge): local receptors and
+  cross-mirror receptors alike (``RI_MOD`` ≥ 0 for a mirror). Creation poses
+  are kept by the Learner, not here. Indices are int32: 2**31 receptors or
+  edges at most (137 GB of records);
+- edges ``ef``/``ei`` (5 floats, 6 ints), each edge
   on two doubly linked lists, its source's outputs and its target's inputs,
   kept in creation order like the reference's Python lists; freed slots are
   reused through a free list;
@@ -38,31 +40,29 @@ import numpy as np
 from ._jit import borrowing_kernel, inlined, kernel
 from .params import Params
 
-# Receptor records: 16 words (128 bytes, two cache lines) seen as float64
-# (``rf``) and as int64 (``ri``); the field number is the word. What an event
-# reads of a receptor, as a class member or as an edge's source, lies in the
-# first line.
-REC_WORDS = 16
-RF_ALPHA, RF_T, RF_S = range(3)
+# Receptor records: 8 words (64 bytes, one cache line) seen as float64
+# (``rf``, words 0-3) and as int32 (``ri``, slots 8-15): all an event reads of
+# a receptor, as a class member, as an edge's source or as a hypothesis. The
+# list tails, read only to append an edge, are apart (``rl``, int32, 2 × cap).
+REC_WORDS = 8
+RF_ALPHA, RF_T, RF_S, RF_N = range(4)  # RF_N: event count, exact as a float below 2**53
 (
-    RI_N,
     RI_FIRST_IN,
     RI_FIRST_OUT,
     RI_MOD,
     RI_SENSORS,
-    # second line
     RI_CLS,
     RI_ID,
     RI_SEQ,
-    RI_LAST_IN,
-    RI_LAST_OUT,
     RI_HASPOSE,
-) = range(3, 14)
-# the fields in the order of the snapshot format (its version 2)
-RF_FIELDS = (RF_ALPHA, RF_S, RF_T)
-RI_FIELDS = (
-    RI_CLS, RI_N, RI_ID, RI_SEQ, RI_MOD, RI_FIRST_IN, RI_LAST_IN, RI_FIRST_OUT, RI_LAST_OUT,
-    RI_SENSORS, RI_HASPOSE,
+) = range(8, 16)
+RL_IN, RL_OUT = range(2)
+# where the receptor rows of the snapshot format (its version 2) live
+SNAPSHOT_RF = (RF_ALPHA, RF_S, RF_T)
+SNAPSHOT_RI = (
+    ("ri", RI_CLS), ("rf", RF_N), ("ri", RI_ID), ("ri", RI_SEQ), ("ri", RI_MOD),
+    ("ri", RI_FIRST_IN), ("rl", RL_IN), ("ri", RI_FIRST_OUT), ("rl", RL_OUT),
+    ("ri", RI_SENSORS), ("ri", RI_HASPOSE),
 )  # fmt: skip
 # Edge records: 8 words (64 bytes, one cache line): float64 words (``ef``),
 # and an int32 view (``ei``) whose fields follow the floats
@@ -183,7 +183,7 @@ def _edge_activity(rf, ef, ei, e):
 
 
 @borrowing_kernel
-def _create_edge(rf, ri, ef, ei, gs, pf, a, b, omega):
+def _create_edge(rf, ri, rl, ef, ei, gs, pf, a, b, omega):
     """``create_edge(a, b)`` of §3.1; returns the edge or -1."""
     if a == b or ri[RI_MOD, b] >= 0:
         return -1
@@ -212,20 +212,20 @@ def _create_edge(rf, ri, ef, ei, gs, pf, a, b, omega):
     ei[EI_DST, e] = b
     # append to a's outputs
     ei[EI_NEXT_OUT, e] = -1
-    ei[EI_PREV_OUT, e] = ri[RI_LAST_OUT, a]
-    if ri[RI_LAST_OUT, a] >= 0:
-        ei[EI_NEXT_OUT, ri[RI_LAST_OUT, a]] = e
+    ei[EI_PREV_OUT, e] = rl[RL_OUT, a]
+    if rl[RL_OUT, a] >= 0:
+        ei[EI_NEXT_OUT, rl[RL_OUT, a]] = e
     else:
         ri[RI_FIRST_OUT, a] = e
-    ri[RI_LAST_OUT, a] = e
+    rl[RL_OUT, a] = e
     # append to b's inputs
     ei[EI_NEXT_IN, e] = -1
-    ei[EI_PREV_IN, e] = ri[RI_LAST_IN, b]
-    if ri[RI_LAST_IN, b] >= 0:
-        ei[EI_NEXT_IN, ri[RI_LAST_IN, b]] = e
+    ei[EI_PREV_IN, e] = rl[RL_IN, b]
+    if rl[RL_IN, b] >= 0:
+        ei[EI_NEXT_IN, rl[RL_IN, b]] = e
     else:
         ri[RI_FIRST_IN, b] = e
-    ri[RI_LAST_IN, b] = e
+    rl[RL_IN, b] = e
     if ri[RI_MOD, a] >= 0:
         gs[G_NCROSS] += 1
     else:
@@ -234,7 +234,7 @@ def _create_edge(rf, ri, ef, ei, gs, pf, a, b, omega):
 
 
 @borrowing_kernel
-def _remove_edge(ri, ei, gs, e):
+def _remove_edge(ri, rl, ei, gs, e):
     a = ei[EI_SRC, e]
     b = ei[EI_DST, e]
     nxt, prv = ei[EI_NEXT_OUT, e], ei[EI_PREV_OUT, e]
@@ -245,7 +245,7 @@ def _remove_edge(ri, ei, gs, e):
     if nxt >= 0:
         ei[EI_PREV_OUT, nxt] = prv
     else:
-        ri[RI_LAST_OUT, a] = prv
+        rl[RL_OUT, a] = prv
     nxt, prv = ei[EI_NEXT_IN, e], ei[EI_PREV_IN, e]
     if prv >= 0:
         ei[EI_NEXT_IN, prv] = nxt
@@ -254,7 +254,7 @@ def _remove_edge(ri, ei, gs, e):
     if nxt >= 0:
         ei[EI_PREV_IN, nxt] = prv
     else:
-        ri[RI_LAST_IN, b] = prv
+        rl[RL_IN, b] = prv
     if ri[RI_MOD, a] >= 0:
         gs[G_NCROSS] -= 1
     else:
@@ -303,7 +303,7 @@ def _stimulate(rf, ri, ef, ei, gs, pf, r, s, xmax, decay):
         if xmax[q] > pf[P_ALOW]:
             sensors += 1
     x = min(pf[P_KAPPA], total)
-    rest = pf[P_CR] * (gs[G_N] - ri[RI_N, r])
+    rest = pf[P_CR] * (gs[G_N] - rf[RF_N, r])
     f = 1.0 if rest > _EXP_ONE else 1.0 - math.exp(-rest)
     alpha = 1.0 - math.exp(-s * f * (1.0 + pf[P_CA]) * (pf[P_EPS] + m + x))
     return alpha, e_star, sensors, dropped
@@ -459,7 +459,9 @@ def _touch(rf, ri, ef, ei, members, start, count):
 
 # ------------------------------------------------------------------ §3.1
 @inlined
-def _event(rf, ri, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, t, k, s, has_pose, out_i, out_f):
+def _event(
+    rf, ri, rl, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, t, k, s, has_pose, out_i, out_f
+):
     gs[G_N] += 1
     n_ev = gs[G_N]
     off_act = pi[PI_OFF_ACT]
@@ -484,7 +486,7 @@ def _event(rf, ri, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, t, k, s, has_
         rf[RF_ALPHA, r] = alpha
         ri[RI_SENSORS, r] = sensors
         if alpha > a_high:
-            ri[RI_N, r] = n_ev
+            rf[RF_N, r] = n_ev
         tau_new = 1.0
         if e_star >= 0 and alpha > a_low:
             dt = rf[RF_T, ei[EI_DST, e_star]] - rf[RF_T, ei[EI_SRC, e_star]]
@@ -534,7 +536,7 @@ def _event(rf, ri, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, t, k, s, has_
     else:
         gf[GF_H] = gf[GF_H] / 2.0
         if a0 >= 0 and o0 >= 0 and rf[RF_ALPHA, a0] > a_high and rf[RF_ALPHA, o0] > a_high:
-            _create_edge(rf, ri, ef, ei, gs, pf, o0, a0, rf[RF_ALPHA, a0])
+            _create_edge(rf, ri, rl, ef, ei, gs, pf, o0, a0, rf[RF_ALPHA, a0])
     # 5. acquisition; a pause longer than max_delay ends the run
     created = -1
     if gs[G_L] >= 0 and t - rf[RF_T, gs[G_L]] > pf[P_MAXDELAY]:
@@ -542,7 +544,7 @@ def _event(rf, ri, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, t, k, s, has_
     if s > a_high:
         if a0 >= 0 and rf[RF_ALPHA, a0] >= a_high:
             if gs[G_L] >= 0:
-                _create_edge(rf, ri, ef, ei, gs, pf, gs[G_L], a0, pf[P_OMEGA0])
+                _create_edge(rf, ri, rl, ef, ei, gs, pf, gs[G_L], a0, pf[P_OMEGA0])
             gs[G_L] = -1
         else:
             if gs[G_L] < 0:
@@ -554,22 +556,22 @@ def _event(rf, ri, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, t, k, s, has_
             rf[RF_S, c] = s
             rf[RF_T, c] = t
             ri[RI_CLS, c] = k
-            ri[RI_N, c] = n_ev
+            rf[RF_N, c] = n_ev
             ri[RI_ID, c] = gs[G_NLOCAL]
             ri[RI_SEQ, c] = gs[G_SEQ]
             ri[RI_MOD, c] = -1
             ri[RI_FIRST_IN, c] = -1
-            ri[RI_LAST_IN, c] = -1
+            rl[RL_IN, c] = -1
             ri[RI_FIRST_OUT, c] = -1
-            ri[RI_LAST_OUT, c] = -1
+            rl[RL_OUT, c] = -1
             ri[RI_SENSORS, c] = 1
             ri[RI_HASPOSE, c] = has_pose  # the pose itself is the Learner's
             _join_class(cls_tab, members, gs, k, c)
             gs[G_NLOCAL] += 1
             if gs[G_L] >= 0:
-                _create_edge(rf, ri, ef, ei, gs, pf, gs[G_L], c, pf[P_OMEGA0])
+                _create_edge(rf, ri, rl, ef, ei, gs, pf, gs[G_L], c, pf[P_OMEGA0])
             if o0 >= 0 and rf[RF_ALPHA, o0] >= a_high:
-                _create_edge(rf, ri, ef, ei, gs, pf, o0, c, pf[P_OMEGA0])
+                _create_edge(rf, ri, rl, ef, ei, gs, pf, o0, c, pf[P_OMEGA0])
             gs[G_L] = c
     # 6. cross edges from the remembered mirrors (§5) into the receptor that
     # stands for this event: A0 if recognised, else the new one
@@ -580,7 +582,7 @@ def _event(rf, ri, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, t, k, s, has_
             cnt = gs[pi[PI_OFF_BUNDLE_N] + mod]
             for j in range(cnt):
                 mirror = gs[pi[PI_OFF_BUNDLE] + mod * nb + j]
-                _create_edge(rf, ri, ef, ei, gs, pf, mirror, target, pf[P_OMEGA0])
+                _create_edge(rf, ri, rl, ef, ei, gs, pf, mirror, target, pf[P_OMEGA0])
             gs[pi[PI_OFF_BUNDLE_N] + mod] = 0
     # remove decayed edges below omega_min: outputs and cross inputs of class k
     for j in range(start, start + count if dropped else start):
@@ -589,13 +591,13 @@ def _event(rf, ri, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, t, k, s, has_
         while e >= 0:
             nxt = ei[EI_NEXT_OUT, e]
             if ef[EF_OMEGA, e] < pf[P_OMEGAMIN]:
-                _remove_edge(ri, ei, gs, e)
+                _remove_edge(ri, rl, ei, gs, e)
             e = nxt
         e = ri[RI_FIRST_IN, r]
         while e >= 0:
             nxt = ei[EI_NEXT_IN, e]
             if ri[RI_MOD, ei[EI_SRC, e]] >= 0 and ef[EF_OMEGA, e] < pf[P_OMEGAMIN]:
-                _remove_edge(ri, ei, gs, e)
+                _remove_edge(ri, rl, ei, gs, e)
             e = nxt
     gf[GF_LAST_T] = t
     _schedule(rf, ri, ef, ei, gs, gf, pf, pi)
@@ -614,7 +616,9 @@ def _event(rf, ri, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, t, k, s, has_
 
 
 @inlined
-def _feed(rf, ri, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, t, k, s, has_pose, out_i, out_f):
+def _feed(
+    rf, ri, rl, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, t, k, s, has_pose, out_i, out_f
+):
     """One event, after imagining the anticipated events due strictly before
     its time (§4, written to its output row); False, untouched, when the
     storage lacks room for it."""
@@ -638,19 +642,21 @@ def _feed(rf, ri, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, t, k, s, has_p
         out_i[pred_i + 2 * npred + 1] = 1 if kept else 0
         npred += 1
     out_i[OI_NPRED] = npred
-    _event(rf, ri, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, t, k, s, has_pose, out_i, out_f)
+    _event(
+        rf, ri, rl, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, t, k, s, has_pose, out_i, out_f
+    )
     return True
 
 
 @borrowing_kernel
 def feed_events_kernel(
-    rf, ri, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, ts, ks, ss, has_pose, out_i, out_f
+    rf, ri, rl, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, ts, ks, ss, has_pose, out_i, out_f
 ):
     """Process events in order until done or out of room; returns how many.
     ``xmax`` is scratch of ``max_modalities`` floats."""
     for i in range(ts.shape[0]):
         if not _feed(
-            rf, ri, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, ts[i], ks[i], ss[i],
+            rf, ri, rl, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, ts[i], ks[i], ss[i],
             has_pose[i], out_i[i], out_f[i],
         ):  # fmt: skip
             return i
@@ -659,11 +665,11 @@ def feed_events_kernel(
 
 @borrowing_kernel
 def feed_one_kernel(
-    rf, ri, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, t, k, s, has_pose, out_i, out_f
+    rf, ri, rl, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, t, k, s, has_pose, out_i, out_f
 ):
     """One event from scalars (the per-call path: no input arrays to fill)."""
     return _feed(
-        rf, ri, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, t, k, s, has_pose, out_i, out_f
+        rf, ri, rl, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, t, k, s, has_pose, out_i, out_f
     )
 
 
@@ -729,7 +735,7 @@ def anticipate_kernel(rf, ri, ef, ei, gs, gf, pf, pi, xmax, now):
 
 # --------------------------------------------------------------- storage
 _A = np.ndarray
-_Arrays = tuple[_A, _A, _A, _A, _A, _A, _A, _A, _A, _A, _A]
+_Arrays = tuple[_A, _A, _A, _A, _A, _A, _A, _A, _A, _A, _A, _A]
 
 
 class GraphStore:
@@ -787,6 +793,7 @@ class GraphStore:
         self.gf[GF_NEXT_T] = math.nan
         self.gf[GF_NEXT_EXPECT] = math.nan
         self.rf, self.ri = _receptor_records(rec_cap)
+        self.rl = np.full((2, rec_cap), -1, dtype=np.int32, order="F")
         self.ef, self.ei = _edge_records(edge_cap)
         self.cls_tab = np.zeros((3, 64), dtype=np.int64, order="F")
         self.members = np.full(4 * rec_cap, -1, dtype=np.int64)
@@ -798,6 +805,7 @@ class GraphStore:
         return (
             self.rf,
             self.ri,
+            self.rl,
             self.ef,
             self.ei,
             self.cls_tab,
@@ -823,10 +831,11 @@ class GraphStore:
         need = self.n_receptors + receptors
         if need > self.rf.shape[1]:
             cap = _doubled(self.rf.shape[1], need)
-            self.rf, self.ri = _widened(self.ri, cap, _receptor_records)
+            self.rf, self.ri = _widened(self.rf, cap, _receptor_records)
+            self.rl = _widen(self.rl, cap, -1)
         if edges > self.free_edges():
             cap = _doubled(self.ef.shape[1], int(self.gs[G_HWM]) + edges)
-            self.ef, self.ei = _widened(self.ei, cap, _edge_records)
+            self.ef, self.ei = _widened(self.ef, cap, _edge_records)
         if max_cls >= self.cls_tab.shape[1]:
             self.cls_tab = _widen(self.cls_tab, _doubled(self.cls_tab.shape[1], max_cls + 1), 0)
         # a class block may move on each new receptor: room for that, twice over
@@ -850,30 +859,50 @@ class GraphStore:
 
     # the fields apart, in the snapshot's order ---------------------------------
     def receptor_fields(self, n: int) -> tuple[np.ndarray, np.ndarray]:
-        """Float (``RF_FIELDS`` × n) and int (``RI_FIELDS`` × n) fields of the
-        first n receptors."""
-        return self.rf[RF_FIELDS, :n], self.ri[RI_FIELDS, :n]
+        """Float (``SNAPSHOT_RF`` × n) and int64 (``SNAPSHOT_RI`` × n) fields
+        of the first n receptors."""
+        rf = np.empty((len(SNAPSHOT_RF), n))
+        for j, f in enumerate(SNAPSHOT_RF):
+            rf[j] = self.rf[f, :n]
+        ri = np.empty((len(SNAPSHOT_RI), n), dtype=np.int64)
+        for j, (view, f) in enumerate(SNAPSHOT_RI):
+            ri[j] = getattr(self, view)[f, :n]
+        return rf, ri
 
     def set_receptors(self, rf: np.ndarray, ri: np.ndarray, cap: int) -> None:
         """Room for ``cap`` receptors, the first ones holding the fields
-        ``rf`` and ``ri`` (as :meth:`receptor_fields` gives them)."""
+        ``rf`` and ``ri`` (as :meth:`receptor_fields` gives them). Raises
+        ValueError for fields of the wrong shape or out of range."""
         n = rf.shape[1]
+        if rf.shape[0] != len(SNAPSHOT_RF) or ri.shape != (len(SNAPSHOT_RI), n):
+            raise ValueError("receptor fields of the wrong shape")
         self.rf, self.ri = _receptor_records(cap)
-        self.rf[RF_FIELDS, :n] = rf
-        self.ri[RI_FIELDS, :n] = ri
+        self.rl = np.full((2, cap), -1, dtype=np.int32, order="F")
+        for j, f in enumerate(SNAPSHOT_RF):
+            self.rf[f, :n] = rf[j]
+        for j, (view, f) in enumerate(SNAPSHOT_RI):
+            row = ri[j]
+            if view != "rf" and n and (row.min() < -1 or row.max() >= 2**31):
+                raise ValueError("receptor fields out of range")
+            getattr(self, view)[f, :n] = row
 
     def clear_receptor(self, r: int) -> None:
         """Receptor slot ``r`` as a new one: floats 0, links and ints -1."""
-        self.rf[RF_FIELDS, r] = 0.0
-        self.ri[RI_FIELDS, r] = -1
+        self.rf.T[r] = _RECEPTOR_BLANK
+        self.rl[:, r] = -1
 
     def edge_fields(self, n: int) -> tuple[np.ndarray, np.ndarray]:
         """Float (NEF × n) and int (NEI × n) fields of the first n edge slots."""
         return self.ef[:NEF, :n], self.ei[EI_FIRST:, :n]
 
     def set_edges(self, ef: np.ndarray, ei: np.ndarray, cap: int) -> None:
-        """Room for ``cap`` edges, the first ones holding ``ef`` and ``ei``."""
+        """Room for ``cap`` edges, the first ones holding ``ef`` and ``ei``.
+        Raises ValueError for fields of the wrong shape or out of range."""
         n = ef.shape[1]
+        if ef.shape[0] != NEF or ei.shape != (NEI, n):
+            raise ValueError("edge fields of the wrong shape")
+        if n and (ei.min() < -1 or ei.max() >= 2**31):
+            raise ValueError("edge fields out of range")
         self.ef, self.ei = _edge_records(cap)
         self.ef[:NEF, :n] = ef
         self.ei[EI_FIRST:, :n] = ei
@@ -887,36 +916,42 @@ class GraphStore:
         return OI_FIXED + NH * mp + 2 * mi, OF_FIXED + mp + 2 * mi
 
 
-def _records(cap: int, words: int, ints: type) -> tuple[np.ndarray, np.ndarray]:
-    """``cap`` records of ``words`` float64 words starting on cache lines (64
+def _blank(words: int, ints: range) -> np.ndarray:
+    """A new record: float words 0.0, the int32 slots ``ints`` -1."""
+    rec = np.zeros(words)
+    rec.view(np.int32)[list(ints)] = -1
+    return rec
+
+
+_RECEPTOR_BLANK = _blank(REC_WORDS, range(RI_FIRST_IN, RI_HASPOSE + 1))
+_EDGE_BLANK = _blank(EDGE_WORDS, range(EI_FIRST, EI_FIRST + NEI))
+
+
+def _records(cap: int, blank: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``cap`` copies of ``blank``, each record starting on a cache line (64
     bytes), as Fortran-order views of one memory: float64 (words × cap) and
-    ``ints`` (words·8/itemsize × cap). Fields of one record lie side by side,
-    so a visit reads the lines its fields are on, and no more."""
-    raw = np.empty(cap * words + 8, dtype=np.float64)
+    int32 (2·words × cap). The fields of a record share its line."""
+    words = blank.size
+    raw = np.empty(cap * words + 8)
     skip = (-raw.ctypes.data % 64) // 8
     rec = raw[skip : skip + cap * words].reshape(cap, words)
-    return rec.T, rec.view(ints).T
+    rec.view(np.int64)[:] = blank.view(np.int64)  # bits, not float values
+    return rec.T, rec.view(np.int32).T
 
 
 def _receptor_records(cap: int) -> tuple[np.ndarray, np.ndarray]:
-    rf, ri = _records(cap, REC_WORDS, np.int64)
-    rf[RF_FIELDS, :] = 0.0
-    ri[RI_FIELDS, :] = -1
-    return rf, ri
+    return _records(cap, _RECEPTOR_BLANK)
 
 
 def _edge_records(cap: int) -> tuple[np.ndarray, np.ndarray]:
-    ef, ei = _records(cap, EDGE_WORDS, np.int32)
-    ef[:NEF] = 0.0
-    ei[EI_FIRST:] = -1
-    return ef, ei
+    return _records(cap, _EDGE_BLANK)
 
 
-def _widened(ints: np.ndarray, cap: int, records: Any) -> tuple[np.ndarray, np.ndarray]:
-    """New records of ``cap`` slots holding the old ones: copied whole through
-    the int view, so every word keeps its bits."""
+def _widened(floats: np.ndarray, cap: int, records: Any) -> tuple[np.ndarray, np.ndarray]:
+    """New records of ``cap`` slots holding the old ones, copied as bits."""
     f, i = records(cap)
-    i[:, : ints.shape[1]] = ints
+    old = floats.T  # (n, words) C-order: the old records
+    f.T[: old.shape[0]].view(np.int64)[:] = old.view(np.int64)
     return f, i
 
 

@@ -277,7 +277,7 @@ class Learner:
                 idx = st.n_receptors
                 st.gs[g.G_NREC] += 1
                 st.clear_receptor(idx)
-                st.ri[g.RI_N, idx] = 0
+                st.rf[g.RF_N, idx] = 0.0
                 st.ri[g.RI_ID, idx] = h.id
                 st.ri[g.RI_MOD, idx] = mod
                 st.ri[g.RI_SENSORS, idx] = 1

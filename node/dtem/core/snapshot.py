@@ -13,7 +13,7 @@ Arrays in the body are ``{"dtype": str, "shape": [..], "data": <bin>}``
 is stored; capacities are not part of the state, nor are the class blocks,
 which are rebuilt from the receptors' classes. Receptors are ``rf`` (rows:
 activity, stimulation, trigger time, creation pose x, y, θ) and ``ri`` (rows
-in the order of ``graph.RI_FIELDS``), edges ``ef`` and ``ei`` (``graph``'s
+in the order of ``graph.SNAPSHOT_RI``), edges ``ef`` and ``ei`` (``graph``'s
 ``EF_*`` and ``EI_*`` order). Version 2 dropped the class
 linked list of version 1 (``RI_NEXT_CLS``, receptor row 9, and ``cls_tab``);
 version 1 snapshots are still read.
@@ -70,7 +70,7 @@ def encode(lrn: Learner) -> bytes:
     st = lrn._g
     nrec, hwm = st.n_receptors, int(st.gs[g.G_HWM])
     arrays: dict[str, np.ndarray] = {
-        "rf": np.vstack((st.receptor_fields(nrec)[0], _pose_rows(lrn._rec_pose))),
+        "rf": np.vstack((st.receptor_fields(nrec)[0], _pose_rows(lrn))),
         "ri": st.receptor_fields(nrec)[1],
         "ef": st.edge_fields(hwm)[0],
         "ei": st.edge_fields(hwm)[1],
@@ -154,14 +154,12 @@ def decode(data: bytes) -> Learner:
         hwm = arrays["ef"].shape[1]
         st.gs = arrays["gs"].astype(np.int64)
         st.gf = arrays["gf"].astype(np.float64)
-        rf, ri = arrays["rf"], arrays["ri"]
-        if rf.shape[0] != len(g.RF_FIELDS) + 3 or ri.shape != (len(g.RI_FIELDS), nrec):
+        rf, nf = arrays["rf"], len(g.SNAPSHOT_RF)
+        if rf.shape[0] != nf + 3:  # the fields, then the creation pose
             raise CorruptSnapshotError("snapshot receptor arrays have the wrong shape")
-        if arrays["ef"].shape[0] != g.NEF or arrays["ei"].shape != (g.NEI, hwm):
-            raise CorruptSnapshotError("snapshot edge arrays have the wrong shape")
-        st.set_receptors(rf[: len(g.RF_FIELDS)], ri, g._doubled(64, max(nrec, 1)))
+        st.set_receptors(rf[:nf], arrays["ri"], g._doubled(64, max(nrec, 1)))
         st.set_edges(arrays["ef"], arrays["ei"], g._doubled(128, max(hwm, 1)))
-        poses = rf[len(g.RF_FIELDS) :]
+        poses = rf[nf:]
         # blocks of caps 4, 8, ... take at most 4 slots per receptor
         st.members = np.full(g._doubled(256, 4 * nrec + 64), -1, dtype=np.int64)
         st.ensure(max_cls=int(st.ri[g.RI_CLS, :nrec].max(initial=0)))
@@ -199,22 +197,28 @@ def _index(lrn: Learner, poses: np.ndarray) -> None:
     """Rebuild the Python-side indexes (mirrors, creation poses) from the arrays."""
     st = lrn._g
     n = st.n_receptors
-    ri = st.ri[:, :n]
-    lrn._mirror_of = {
-        (int(ri[g.RI_MOD, i]), int(ri[g.RI_ID, i])): i for i in range(n) if ri[g.RI_MOD, i] >= 0
-    }
-    lrn._local_at = np.flatnonzero(ri[g.RI_MOD] < 0).tolist()  # ids are dense, in order
-    xs, ys, ths = poses.tolist()
-    lrn._rec_pose = [
-        (xs[i], ys[i], ths[i]) if ri[g.RI_HASPOSE, i] == 1 and ri[g.RI_MOD, i] < 0 else None
-        for i in range(n)
-    ]
+    mod, ids = st.ri[g.RI_MOD, :n], st.ri[g.RI_ID, :n]
+    mirrors = np.flatnonzero(mod >= 0)
+    lrn._mirror_of = dict(
+        zip(
+            zip(mod[mirrors].tolist(), ids[mirrors].tolist(), strict=True),
+            mirrors.tolist(),
+            strict=True,
+        )
+    )
+    lrn._local_at = np.flatnonzero(mod < 0).tolist()  # ids are dense, in order
+    rec_pose: list[Pose | None] = [None] * n
+    with_pose = np.flatnonzero((st.ri[g.RI_HASPOSE, :n] == 1) & (mod < 0))
+    for i, p in zip(with_pose.tolist(), poses[:, with_pose].T.tolist(), strict=True):
+        rec_pose[i] = (p[0], p[1], p[2])
+    lrn._rec_pose = rec_pose
 
 
-def _pose_rows(rec_pose: list[Pose | None]) -> np.ndarray:
+def _pose_rows(lrn: Learner) -> np.ndarray:
     """Creation poses as the format's three receptor rows (0 where none)."""
-    rows = np.zeros((3, len(rec_pose)))
-    for i, p in enumerate(rec_pose):
-        if p is not None:
-            rows[:, i] = p
-    return rows
+    st, n = lrn._g, lrn._g.n_receptors
+    rows = np.zeros((n, 3))
+    with_pose = np.flatnonzero(st.ri[g.RI_HASPOSE, :n] == 1).tolist()
+    if with_pose:
+        rows[with_pose] = [lrn._rec_pose[i] for i in with_pose]
+    return rows.T
