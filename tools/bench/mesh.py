@@ -16,7 +16,11 @@ Measures, on this machine and in this run:
   sample at a time, paced (a sample every few ms: sleeping processes) and
   back to back (the next sample as soon as the node has processed the last);
   next to the learner's own step time measured in process on the same
-  samples, and compared with the raw one-way latency of the same pace.
+  samples, and compared with the raw one-way latency of the same pace;
+- ``learner``: that step time warm (samples back to back), and after the
+  thread slept 1 ms before each sample (one thread, no network): on a
+  shared VM a thread back from sleep runs several times slower, which the
+  latency test's node pays at every stage.
 """
 
 from __future__ import annotations
@@ -41,6 +45,8 @@ ROOT = Path(__file__).resolve().parents[2]
 LOG = ROOT / ".." / "shared" / "data" / "carmen" / "freiburg-079-corrected.log.gz"
 PACE = 0.005
 """Seconds the latency test waits for a list after each sample (most make none)."""
+SLEEP = 0.001
+"""Seconds the learner-step figure "after sleep" sleeps before each sample."""
 PARAMS = {
     "default_modality": {
         "preprocess": {"kind": "quantiles", "bins": 18, "max_range": 10.0, "smooth": 3}
@@ -307,11 +313,43 @@ def learner_step(samples: list[Any]) -> dict[str, Any]:
     for _ in range(5000):
         w.decode_input(payload, (w.Sample,))  # as the node decodes a sample
     dec = (time.perf_counter() - t0) / 5000
+    cold_dec, cold_ev = after_sleep(samples)
     return {
         "step_p50_us": pct(times + ev_times, 50) * 1e6,
         "event_step_p50_us": pct(ev_times, 50) * 1e6,
         "decode_us": dec * 1e6,
+        "after_sleep_s": SLEEP,
+        "decode_after_sleep_p50_us": cold_dec * 1e6,
+        "event_step_after_sleep_p50_us": cold_ev * 1e6,
     }
+
+
+def after_sleep(samples: list[Any]) -> tuple[float, float]:
+    """Decoding and the learner step (p50 s, steps with an event) when the
+    thread sleeps ``SLEEP`` before each sample, as a node's learner thread
+    waits for the next live sample: one thread, no network, so whatever
+    this adds to the warm figures is the machine's, not the node's."""
+    from dtem import schemas as w
+    from dtem.core import Learner, Params
+
+    lrn = Learner(Params.model_validate(PARAMS), modality="bench")
+    warm = len(samples) * 4 // 5
+    for t, x, pose in samples[:warm]:
+        lrn.feed_sample(t, x, pose)
+    dec: list[float] = []
+    ev: list[float] = []
+    for t, x, pose in samples[warm:]:
+        payload = w.encode(w.Sample(t=t, x=x, pose=pose))
+        time.sleep(SLEEP)
+        t0 = time.perf_counter()
+        m = w.decode_input(payload, (w.Sample,))
+        t1 = time.perf_counter()
+        u = lrn.feed_sample(m.t, m.x, m.pose)
+        t2 = time.perf_counter()
+        dec.append(t1 - t0)
+        if u is not None:
+            ev.append(t2 - t1)
+    return pct(dec, 50), pct(ev, 50)
 
 
 def main(argv: list[str] | None = None) -> int:
