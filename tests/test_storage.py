@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from dtem.core import Learner
 from dtem.core import graph as g
@@ -56,3 +57,14 @@ def test_clearing_a_receptor_leaves_its_neighbours() -> None:
     assert (st.ri[g.RI_FIRST_IN : g.RI_HASPOSE + 1, 5] == -1).all() and (st.rl[:, 5] == -1).all()
     keep = np.arange(rf.shape[1]) != 5
     assert (rf2[:, keep] == rf[:, keep]).all() and (ri2[:, keep] == ri[:, keep]).all()
+
+
+def test_growth_beyond_int32_indices_is_refused_and_changes_nothing() -> None:
+    st = _grown_learner(200)._g
+    before = [a.copy() for a in st.arrays()]
+    with pytest.raises(OverflowError, match="at most"):
+        st.ensure(receptors=g.MAX_RECORDS)
+    with pytest.raises(OverflowError, match="at most"):
+        st.ensure(edges=g.MAX_RECORDS)
+    for a, b in zip(before, st.arrays(), strict=True):
+        assert a.tobytes() == b.tobytes()

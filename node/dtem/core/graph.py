@@ -11,8 +11,8 @@ reads sharing one (docs/performance.md).
 - receptors ``rf``/``ri`` (4 floats, 8 ints) and their list tails ``rl``
   (int32, ``2 × cap``, read only to append an edge): local receptors and
   cross-mirror receptors alike (``RI_MOD`` ≥ 0 for a mirror). Creation poses
-  are kept by the Learner, not here. Indices are int32: 2**31 receptors or
-  edges at most (137 GB of records);
+  are kept by the Learner, not here. Indices are int32: ``MAX_RECORDS``
+  (2**31) receptors or edges at most, 137 GB of records;
 - edges ``ef``/``ei`` (5 floats, 6 ints), each edge
   on two doubly linked lists, its source's outputs and its target's inputs,
   kept in creation order like the reference's Python lists; freed slots are
@@ -33,7 +33,7 @@ parameters into ``pf``/``pi``. Every decision mirrors
 from __future__ import annotations
 
 import math
-from typing import Any
+from collections.abc import Callable
 
 import numpy as np
 
@@ -57,6 +57,7 @@ RF_ALPHA, RF_T, RF_S, RF_N = range(4)  # RF_N: event count, exact as a float bel
     RI_HASPOSE,
 ) = range(8, 16)
 RL_IN, RL_OUT = range(2)
+MAX_RECORDS = 2**31  # receptors or edges: their indices are int32
 # where the receptor rows of the snapshot format (its version 2) live
 SNAPSHOT_RF = (RF_ALPHA, RF_S, RF_T)
 SNAPSHOT_RI = (
@@ -452,7 +453,7 @@ def _touch(rf, ri, ef, ei, members, start, count):
             acc += rf[RF_ALPHA, ei[EI_SRC, e]]
             e = ei[EI_NEXT_IN, e]
         e = ri[RI_FIRST_OUT, r]
-        while e >= 0:
+        while e >= 0:  # walking the list is enough to bring its edges in
             e = ei[EI_NEXT_OUT, e]
     return acc
 
@@ -827,8 +828,11 @@ class GraphStore:
 
     def ensure(self, receptors: int = 0, edges: int = 0, max_cls: int = -1) -> None:
         """Grow (by doubling) so that ``receptors`` more receptors and ``edges``
-        more edges fit, and class ``max_cls`` has a table entry."""
+        more edges fit, and class ``max_cls`` has a table entry. Raises
+        OverflowError, the storage unchanged, beyond what int32 indices reach."""
         need = self.n_receptors + receptors
+        if max(need, int(self.gs[G_HWM]) + edges) > MAX_RECORDS:
+            raise OverflowError(f"a map holds at most {MAX_RECORDS} receptors and edges")
         if need > self.rf.shape[1]:
             cap = _doubled(self.rf.shape[1], need)
             self.rf, self.ri = _widened(self.rf, cap, _receptor_records)
@@ -947,7 +951,9 @@ def _edge_records(cap: int) -> tuple[np.ndarray, np.ndarray]:
     return _records(cap, _EDGE_BLANK)
 
 
-def _widened(floats: np.ndarray, cap: int, records: Any) -> tuple[np.ndarray, np.ndarray]:
+def _widened(
+    floats: np.ndarray, cap: int, records: Callable[[int], tuple[np.ndarray, np.ndarray]]
+) -> tuple[np.ndarray, np.ndarray]:
     """New records of ``cap`` slots holding the old ones, copied as bits."""
     f, i = records(cap)
     old = floats.T  # (n, words) C-order: the old records

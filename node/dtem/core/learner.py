@@ -4,6 +4,8 @@ A pure function of its input stream: no clock, no randomness, no I/O. The
 numba kernels in :mod:`.clustering` and :mod:`.graph` do the work; this class
 validates inputs (raising :mod:`.errors` exceptions before any state changes),
 grows storage, and turns kernel outputs into :class:`~.types.Update` values.
+Growth beyond 2**31 receptors or edges (int32 indices; far beyond any
+machine's memory) raises OverflowError instead of wrapping indices around.
 """
 
 from __future__ import annotations
