@@ -106,7 +106,8 @@ def _with_array(snapshot: bytes, name: str, fn) -> bytes:  # type: ignore[no-unt
     body = msgpack.unpackb(doc["body"])
     a = body["arrays"][name]
     arr = fn(np.frombuffer(a["data"], dtype=a["dtype"]).reshape(a["shape"]))
-    body["arrays"][name] = {"dtype": a["dtype"], "shape": list(arr.shape), "data": arr.tobytes()}
+    arr = arr.astype(arr.dtype.newbyteorder("<"))
+    body["arrays"][name] = {"dtype": arr.dtype.str, "shape": list(arr.shape), "data": arr.tobytes()}
     doc["body"] = msgpack.packb(body)
     doc["crc32"] = zlib.crc32(doc["body"])
     return msgpack.packb(doc)  # type: ignore[no-any-return]
@@ -120,6 +121,20 @@ def test_arrays_of_the_wrong_shape_are_rejected(snapshot: bytes, name: str) -> N
     with pytest.raises(CorruptSnapshotError, match=r"wrong shape|do not match"):
         Learner.from_bytes(bad)
     assert Learner.from_bytes(_with_array(snapshot, name, lambda a: a)).to_bytes() == snapshot
+
+
+@pytest.mark.parametrize("name", ["ri", "ei"])
+def test_indices_beyond_int32_are_rejected(snapshot: bytes, name: str) -> None:
+    """Int fields are held as int32: a (checksummed) snapshot whose values do
+    not fit is refused, not wrapped around into other receptors or edges."""
+
+    def too_big(a):  # type: ignore[no-untyped-def]
+        a = a.astype("int64")
+        a[0, 0] = 2**31
+        return a
+
+    with pytest.raises(CorruptSnapshotError, match="out of range"):
+        Learner.from_bytes(_with_array(snapshot, name, too_big))
 
 
 @pytest.mark.parametrize("data", [b"", b"garbage", msgpack.packb([1, 2, 3]), "text"])
