@@ -794,7 +794,7 @@ class GraphStore:
         self.gf[GF_NEXT_T] = math.nan
         self.gf[GF_NEXT_EXPECT] = math.nan
         self.rf, self.ri = _receptor_records(rec_cap)
-        self.rl = np.full((2, rec_cap), -1, dtype=np.int32, order="F")
+        self.rl = _tails(rec_cap)
         self.ef, self.ei = _edge_records(edge_cap)
         self.cls_tab = np.zeros((3, 64), dtype=np.int64, order="F")
         self.members = np.full(4 * rec_cap, -1, dtype=np.int64)
@@ -881,7 +881,7 @@ class GraphStore:
         if rf.shape[0] != len(SNAPSHOT_RF) or ri.shape != (len(SNAPSHOT_RI), n):
             raise ValueError("receptor fields of the wrong shape")
         self.rf, self.ri = _receptor_records(cap)
-        self.rl = np.full((2, cap), -1, dtype=np.int32, order="F")
+        self.rl = _tails(cap)
         for j, f in enumerate(SNAPSHOT_RF):
             self.rf[f, :n] = rf[j]
         for j, (view, f) in enumerate(SNAPSHOT_RI):
@@ -945,6 +945,11 @@ def _records(cap: int, blank: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def _receptor_records(cap: int) -> tuple[np.ndarray, np.ndarray]:
     return _records(cap, _RECEPTOR_BLANK)
+
+
+def _tails(cap: int) -> np.ndarray:
+    """Receptors' list tails (``RL_*``, int32, 2 × cap), none yet."""
+    return np.full((2, cap), -1, dtype=np.int32, order="F")
 
 
 def _edge_records(cap: int) -> tuple[np.ndarray, np.ndarray]:

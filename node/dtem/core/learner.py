@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from functools import partial
 from itertools import repeat
 from typing import Any
 
@@ -25,11 +24,9 @@ from .inputs import MAX_CLASS, check_event, check_pose, check_remote, check_time
 from .params import Params
 from .preprocess import Preprocessor, check_sample
 from .types import Hypothesis, Pose, Prediction, RemoteHypothesis, Update
-from .updates import Batch, prediction, predictions
+from .updates import Batch, new_hypothesis, prediction, predictions
 
 __all__ = ["Learner"]
-
-_new_hypothesis = partial(tuple.__new__, Hypothesis)
 
 
 class Learner:
@@ -134,9 +131,7 @@ class Learner:
         hyps = []
         for j in range(row[g.OI_NHYP]):
             p = rpose[row[hr + j]] if row[hpose + j] else None  # a lookup only if there is one
-            hyps.append(
-                _new_hypothesis((row[hid + j], row[hseq + j], frow[ha + j], p, row[hs + j]))
-            )
+            hyps.append(new_hypothesis((row[hid + j], row[hseq + j], frow[ha + j], p, row[hs + j])))
         return Update.of(
             (
                 t,
@@ -278,8 +273,7 @@ class Learner:
             if idx is None:
                 idx = st.n_receptors
                 st.gs[g.G_NREC] += 1
-                st.clear_receptor(idx)
-                st.rf[g.RF_N, idx] = 0.0
+                st.clear_receptor(idx)  # floats 0.0 (its event count too), ints -1
                 st.ri[g.RI_ID, idx] = h.id
                 st.ri[g.RI_MOD, idx] = mod
                 st.ri[g.RI_SENSORS, idx] = 1

@@ -69,11 +69,13 @@ def _unarr(d: Any, name: str) -> np.ndarray:
 def encode(lrn: Learner) -> bytes:
     st = lrn._g
     nrec, hwm = st.n_receptors, int(st.gs[g.G_HWM])
+    rf, ri = st.receptor_fields(nrec)
+    ef, ei = st.edge_fields(hwm)
     arrays: dict[str, np.ndarray] = {
-        "rf": np.vstack((st.receptor_fields(nrec)[0], _pose_rows(lrn))),
-        "ri": st.receptor_fields(nrec)[1],
-        "ef": st.edge_fields(hwm)[0],
-        "ei": st.edge_fields(hwm)[1],
+        "rf": np.vstack((rf, _pose_rows(lrn))),
+        "ri": ri,
+        "ef": ef,
+        "ei": ei,
         "gs": st.gs,
         "gf": st.gf,
     }

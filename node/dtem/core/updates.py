@@ -26,12 +26,14 @@ import numpy as np
 from . import graph as g
 from .types import Hypothesis, Pose, Prediction, Update, UpdateValues
 
-__all__ = ["CHUNK", "Batch", "prediction", "predictions"]
+__all__ = ["CHUNK", "Batch", "new_hypothesis", "prediction", "predictions"]
 
 CHUNK = 64
 """Rows built together on the first read of any of them."""
 
-_new_hypothesis = partial(tuple.__new__, Hypothesis)
+new_hypothesis = partial(tuple.__new__, Hypothesis)
+"""A Hypothesis of its field values in one tuple, without its ``__new__``'s
+argument handling."""
 _NONE_IF_NEG = {-1: None}  # created receptor id, or None (``dict.get(c, c)``)
 
 
@@ -146,7 +148,7 @@ class Batch:
         with _gc_paused():
             flat = list(
                 map(
-                    _new_hypothesis,
+                    new_hypothesis,
                     zip(
                         field(g.H_ID).tolist(),
                         field(g.H_SEQ).tolist(),
