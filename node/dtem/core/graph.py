@@ -120,7 +120,8 @@ NGF = 4
     P_DIM,
     P_MARGIN,
     P_MAXDELAY,
-) = range(19)
+    P_QSKIP,
+) = range(20)
 # int params
 (
     PI_M,
@@ -154,6 +155,16 @@ _EXP_ZERO = 746.0
 _EXP_ONE = 40.0
 
 
+def idle_input_skip(eps: float) -> float:
+    """``P_QSKIP``: beyond this exponent an internal input edge's activity
+    (at most ``exp(-q)``: source activity and weight are at most 1) is below
+    a quarter of an ulp of ``eps``, so ``eps + m`` rounds to ``eps`` whether
+    the edge counts or not: step 2 may skip its ``exp`` (one bit to spare)."""
+    if eps <= 0.0:
+        return _EXP_ZERO
+    return min(_EXP_ZERO, -math.log(eps) + 56.0 * math.log(2.0))
+
+
 # ------------------------------------------------------------------ output
 @inlined
 def _hypothesis_out(ri, out_i, m_pub, j, r):
@@ -168,7 +179,8 @@ def _hypothesis_out(ri, out_i, m_pub, j, r):
 
 # ------------------------------------------------------------------ edges
 @inlined
-def _edge_activity(rf, ef, ei, e):
+def _edge_activity(rf, ef, ei, e, q_max=_EXP_ZERO):
+    """Activity arriving over edge ``e``; 0.0 beyond exponent ``q_max``."""
     src = ei[EI_SRC, e]
     amp = rf[RF_ALPHA, src] * ef[EF_OMEGA, e]
     if amp == 0.0:
@@ -177,10 +189,12 @@ def _edge_activity(rf, ef, ei, e):
     dt = rf[RF_T, dst] - rf[RF_T, src]
     z = ef[EF_TAU, e] * dt - ef[EF_DELTA, e]
     sig = ef[EF_SIGMA, e]
-    q = (z * z) / (2.0 * sig * sig)
-    if q > _EXP_ZERO:
-        return 0.0  # exp(-q) is exactly 0.0 in float64: skip the call
-    return amp * math.exp(-q)
+    zz, ss = z * z, 2.0 * sig * sig
+    # q = zz / ss > q_max, without waiting on the division (both bounds have
+    # room to spare for the rounding of either form)
+    if zz > q_max * ss:
+        return 0.0  # exp(-q) is exactly 0.0 in float64 (or, see P_QSKIP, as good as)
+    return amp * math.exp(-(zz / ss))
 
 
 @borrowing_kernel
@@ -269,13 +283,20 @@ def _remove_edge(ri, rl, ei, gs, e):
 
 # --------------------------------------------------------------- activity
 @inlined
-def _stimulate(rf, ri, ef, ei, gs, pf, r, s, xmax, decay):
+def _stimulate(rf, ri, ef, ei, gs, pf, r, s, xmax, decay, alpha_idle):
     """Activity of receptor ``r`` under stimulation ``s`` (§3.1 step 2).
 
     With ``decay``, cross edges into ``r`` that stay below ``alpha_low`` decay
     in the same pass (their activity is already known). Returns ``(alpha,
     e_star, sensors, dropped)``; ``e_star`` is -1 when no internal input edge
     is active, ``dropped`` tells that an edge fell below ``omega_min``.
+
+    Most receptors of a class stand for other places: no input arrives, their
+    energy is recharged, and their activity is ``alpha_idle`` (the same
+    expression with ``m = x = 0``, ``f = 1``, computed once per event). An
+    internal edge whose activity could not change ``eps + m`` is not computed
+    (``P_QSKIP``); it could not have been ``e_star`` either: its arrival is
+    more than 9σ off, where step 2 leaves τ alone.
     """
     n_mods = gs[G_NMODS]
     for q in range(n_mods):
@@ -283,19 +304,22 @@ def _stimulate(rf, ri, ef, ei, gs, pf, r, s, xmax, decay):
     m = 0.0
     e_star = -1
     dropped = False
+    q_skip = pf[P_QSKIP]
     e = ri[RI_FIRST_IN, r]
     while e >= 0:
-        a = _edge_activity(rf, ef, ei, e)
         mod = ri[RI_MOD, ei[EI_SRC, e]]
         if mod >= 0:
+            a = _edge_activity(rf, ef, ei, e)
             if a > xmax[mod]:
                 xmax[mod] = a
             if decay and a < pf[P_ALOW]:
                 ef[EF_OMEGA, e] -= s * ef[EF_LAM, e] * pf[P_CXD] * ef[EF_OMEGA, e]
                 dropped |= ef[EF_OMEGA, e] < pf[P_OMEGAMIN]
-        elif a > m:
-            m = a
-            e_star = e
+        else:
+            a = _edge_activity(rf, ef, ei, e, q_skip)
+            if a > m:
+                m = a
+                e_star = e
         e = ei[EI_NEXT_IN, e]
     total = 0.0
     sensors = 1
@@ -305,9 +329,18 @@ def _stimulate(rf, ri, ef, ei, gs, pf, r, s, xmax, decay):
             sensors += 1
     x = min(pf[P_KAPPA], total)
     rest = pf[P_CR] * (gs[G_N] - rf[RF_N, r])
+    if rest > _EXP_ONE and m == 0.0 and x == 0.0:
+        return alpha_idle, e_star, sensors, dropped
     f = 1.0 if rest > _EXP_ONE else 1.0 - math.exp(-rest)
     alpha = 1.0 - math.exp(-s * f * (1.0 + pf[P_CA]) * (pf[P_EPS] + m + x))
     return alpha, e_star, sensors, dropped
+
+
+@inlined
+def _idle_activity(pf, s):
+    """``_stimulate``'s activity with no input and full energy (m = x = 0, f = 1)."""
+    f, m, x = 1.0, 0.0, 0.0
+    return 1.0 - math.exp(-s * f * (1.0 + pf[P_CA]) * (pf[P_EPS] + m + x))
 
 
 @inlined
@@ -315,6 +348,8 @@ def _insert_act(rf, gs, pi, r):
     off = pi[PI_OFF_ACT]
     n = gs[G_ACT_N]
     alpha = rf[RF_ALPHA, r]
+    if n == pi[PI_M] and rf[RF_ALPHA, gs[off + n - 1]] >= alpha:
+        return  # full, and sorted: it would go after the last
     i = 0
     while i < n and rf[RF_ALPHA, gs[off + i]] >= alpha:
         i += 1
@@ -376,7 +411,9 @@ def _imagine(rf, ri, ef, ei, gs, gf, pf, pi, xmax):
     ta = gf[GF_NEXT_EXPECT]
     r = gs[G_NEXT_DST]
     rf[RF_T, r] = ta
-    alpha, _e, _s, _d = _stimulate(rf, ri, ef, ei, gs, pf, r, 1.0, xmax, False)
+    alpha, _e, _s, _d = _stimulate(
+        rf, ri, ef, ei, gs, pf, r, 1.0, xmax, False, _idle_activity(pf, 1.0)
+    )
     rf[RF_ALPHA, r] = alpha / pf[P_DIM]
     kept = rf[RF_ALPHA, r] > pf[P_ALOW]
     if kept:
@@ -434,20 +471,37 @@ def rebuild_members(ri, n, cls_tab, members):
     return used
 
 
+TOUCH_FROM = 16_384
+"""Receptors from which an event first reads ahead (``_touch``): a smaller
+map (with its edges, under 2 MB) stays in a core's cache, where reading
+twice costs more than it saves (docs/performance.md)."""
+
+
 @inlined
 def _touch(rf, ri, ef, ei, members, start, count):
     """Read what step 2 will read, for all receptors of the class at once.
 
     The receptors lie scattered over the map; step 2 visits them one after
     the other and each visit waits on a chain of misses (receptor → its input
-    edge → the edge's source). Here the chains of different receptors do not
-    depend on each other, so the memory system serves them in parallel and
-    step 2 then runs from cache. The sum only keeps the loads alive.
+    edge → the edge's source). Here the chains are read a link at a time for
+    all receptors (their records, then their first edges, then the rest), so
+    that the loads of one stage do not depend on each other and the memory
+    system serves them together; step 2 then runs from cache. The sum only
+    keeps the loads alive.
     """
     acc = 0.0
     for j in range(start, start + count):
+        acc += rf[RF_T, members[j]]  # what step 2 reads of a receptor is one line
+    for j in range(start, start + count):
         r = members[j]
-        # an edge is one cache line, and what step 2 reads of a receptor too
+        e = ri[RI_FIRST_IN, r]
+        if e >= 0:
+            acc += ef[EF_DELTA, e]  # an edge is one line
+        e = ri[RI_FIRST_OUT, r]
+        if e >= 0:
+            acc += ef[EF_DELTA, e]
+    for j in range(start, start + count):
+        r = members[j]
         e = ri[RI_FIRST_IN, r]
         while e >= 0:
             acc += rf[RF_ALPHA, ei[EI_SRC, e]]
@@ -476,13 +530,17 @@ def _event(
     dropped = False
     start = cls_tab[CT_START, k] if k < cls_tab.shape[1] else 0
     count = cls_tab[CT_COUNT, k] if k < cls_tab.shape[1] else 0
-    # the sum goes to scratch that _stimulate resets: it only keeps the loads
-    xmax[0] = _touch(rf, ri, ef, ei, members, start, count)
+    if gs[G_NREC] >= TOUCH_FROM:
+        # the sum goes to scratch that _stimulate resets: it only keeps the loads
+        xmax[0] = _touch(rf, ri, ef, ei, members, start, count)
+    alpha_idle = _idle_activity(pf, s)
     for j in range(start, start + count):
         r = members[j]
         rf[RF_S, r] = s
         rf[RF_T, r] = t
-        alpha, e_star, sensors, dropped_in = _stimulate(rf, ri, ef, ei, gs, pf, r, s, xmax, True)
+        alpha, e_star, sensors, dropped_in = _stimulate(
+            rf, ri, ef, ei, gs, pf, r, s, xmax, True, alpha_idle
+        )
         dropped |= dropped_in
         rf[RF_ALPHA, r] = alpha
         ri[RI_SENSORS, r] = sensors
@@ -765,6 +823,7 @@ class GraphStore:
                 p.d_im,
                 p.anticipation_margin,
                 p.max_delay,
+                idle_input_skip(p.eps),
             ],
             dtype=np.float64,
         )
