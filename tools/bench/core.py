@@ -3,8 +3,11 @@
 Run: ``python tools/bench/core.py [--quick] [--sizes 1000,10000,...]``; prints
 one JSON object on stdout (progress on stderr). Every figure is a median of
 ``--repeats`` timed windows, measured in this process on the same synthetic
-stream: a random walk over P places with about 10 places per event class
-(mostly forward, random jumps), timing jittered by 10 %.
+stream: random walks through a world of P places with about 10 places per
+event class (each place's class fixed for the world, every walk starting
+anywhere, mostly forward, random jumps), timing jittered by 10 %. The map is
+grown on walks through the world and timed on a new walk through it, so the
+window mostly recognises places and the map keeps about its size.
 """
 
 from __future__ import annotations
@@ -27,14 +30,24 @@ from dtem.core.clustering import Clusterer
 from dtem.core.reference import ReferenceLearner
 
 JITTER, JUMPS, S_MIN = 0.05, 0.02, 0.8
+WORLD_SEED = 7
+MIN_WINDOW = 20_000  # events per timed window at least
+
+
+def world(places: int) -> np.ndarray:
+    """The event class of each of ``places`` places, about 10 places a class:
+    one world per size, whichever walk goes through it."""
+    rng = np.random.default_rng([WORLD_SEED, places])
+    return rng.integers(0, max(1, places // 10), places)
 
 
 def walk(n: int, places: int, seed: int, t0: float = 0.0) -> tuple[np.ndarray, ...]:
-    """``n`` events of the random walk: arrays t, cls, similarity."""
+    """``n`` events of a random walk (``seed``) through the world of ``places``
+    places: arrays t, cls, similarity."""
     rng = np.random.default_rng(seed)
-    cls_of = rng.integers(0, max(1, places // 10), places)
+    cls_of = world(places)
     steps = np.where(rng.random(n) < 1.0 - JUMPS, 1, rng.integers(-50, 51, n))
-    place = np.cumsum(steps) % places
+    place = (rng.integers(places) + np.cumsum(steps)) % places  # from anywhere
     t = t0 + np.cumsum(np.maximum(0.05, 1.0 + JITTER * rng.standard_normal(n)))
     s = rng.uniform(S_MIN, 1.0, n)
     return t, cls_of[place].astype(np.int64), s
@@ -102,15 +115,22 @@ def bench_events(sizes: list[int], ref_max: int, window: int, repeats: int) -> l
         snap = lrn.to_bytes()
         row["receptors_actual"] = lrn.stats()["receptors"]
         row["edges_actual"] = lrn.stats()["edges"]
-        n = max(2000, min(window, size // 5))
+        # long enough that the first pass over a map out of cache (the window
+        # starts after a gc) does not weigh: 2000 events at 10k receptors
+        # visit about each receptor once, and ran at two thirds of the rate
+        n = max(MIN_WINDOW, min(window, size // 5))
         t, k, s = walk(n, max(20, size), 1000, t_end)
         tl, kl, sl = t.tolist(), k.tolist(), s.tolist()
 
         def timed(feed: Callable[[Any], None], restore: Callable[[], Any]) -> float:
             rates = []
             for _ in range(repeats):
+                # a gc pass walks the whole heap and evicts the map from the
+                # caches: before the restore, so that every figure (kernel
+                # alone too) starts from a map just written, as a running
+                # node's map is in use
+                gc.collect()
                 fresh = restore()
-                gc.collect()  # the restore's garbage is not the window's
                 t0 = time.perf_counter()
                 feed(fresh)
                 rates.append(n / (time.perf_counter() - t0))
@@ -125,6 +145,7 @@ def bench_events(sizes: list[int], ref_max: int, window: int, repeats: int) -> l
             what feed_events costs without building its Update objects."""
             rates = []
             for _ in range(repeats):
+                gc.collect()
                 st = Learner.from_bytes(snap)._g  # a diagnostic: reaches into the store
                 st.ensure(receptors=n, edges=st.edges_per_event() * n, max_cls=int(k.max()))
                 wi, wf = st.out_layout()
@@ -155,12 +176,10 @@ def bench_events(sizes: list[int], ref_max: int, window: int, repeats: int) -> l
             log(f"events: reference at {size} receptors")
             ref, _ = grown(ReferenceLearner, size)
             ref_snap = ref.to_bytes()
-            m = max(200, n // 20)
-            n_full, n = n, m
+            # the same window as numba's: a part of it would not be the same stream
             row["reference_events_per_s"] = timed(
                 per_call, lambda: ReferenceLearner.from_bytes(ref_snap)
             )
-            n = n_full
             row["speedup_batch_vs_reference"] = (
                 row["numba_batch_events_per_s"] / row["reference_events_per_s"]
             )
@@ -275,6 +294,7 @@ def main() -> int:
     out = {
         "machine": {"python": platform.python_version(), "cpus": __import__("os").cpu_count()},
         "stream": {
+            "world": "one per size, place classes fixed (WORLD_SEED)",
             "places_per_class": 10,
             "receptors_per_place": 1,
             "jumps": JUMPS,
