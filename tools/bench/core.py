@@ -128,12 +128,16 @@ def bench_events(sizes: list[int], ref_max: int, window: int, repeats: int) -> l
                 # a gc pass walks the whole heap and evicts the map from the
                 # caches: before the restore, so that every figure (kernel
                 # alone too) starts from a map just written, as a running
-                # node's map is in use
+                # node's map is in use; the restored objects are then frozen,
+                # so that no gc pass during the window walks them (the
+                # reference's map is all Python objects)
                 gc.collect()
                 fresh = restore()
+                gc.freeze()
                 t0 = time.perf_counter()
                 feed(fresh)
                 rates.append(n / (time.perf_counter() - t0))
+                gc.unfreeze()
             return statistics.median(rates)
 
         def per_call(x: Any) -> None:
