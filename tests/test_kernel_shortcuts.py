@@ -33,3 +33,29 @@ def test_the_skip_is_a_real_shortcut_at_the_default_eps() -> None:
 def test_no_eps_leaves_only_the_exact_underflow() -> None:
     assert g.idle_input_skip(0.0) == g._EXP_ZERO
     assert math.exp(-g._EXP_ZERO) == 0.0
+
+
+def test_prefetch_hints_compile_and_change_nothing() -> None:
+    import numba
+
+    from dtem.core._prefetch import prefetch, prefetch2
+
+    @numba.njit
+    def hint_all(a: np.ndarray, b: np.ndarray) -> float:
+        for i in range(a.shape[0]):
+            prefetch(a, i)
+        for j in range(b.shape[1]):
+            prefetch2(b, 0, j)
+        return a.sum() + b.sum()
+
+    a, b = np.arange(10.0), np.asfortranarray(np.arange(24.0).reshape(3, 8))
+    before = a.copy(), b.copy()
+    assert hint_all(a, b) == before[0].sum() + before[1].sum()
+    assert np.array_equal(a, before[0]) and np.array_equal(b, before[1])
+
+    @numba.njit
+    def wrong(a: np.ndarray) -> None:
+        prefetch2(a, 0, 0)  # a 1-D array: refused when compiled
+
+    with pytest.raises(numba.core.errors.TypingError):
+        wrong(a)

@@ -38,6 +38,7 @@ from collections.abc import Callable
 import numpy as np
 
 from ._jit import borrowing_kernel, inlined, kernel
+from ._prefetch import prefetch, prefetch2
 from .params import Params
 
 # Receptor records: 8 words (64 bytes, one cache line) seen as float64
@@ -707,6 +708,28 @@ def _feed(
     return True
 
 
+@inlined
+def _read_ahead(rf, cls_tab, members, ks, i):
+    """Ask, while event ``i`` runs, for the first links of the next events'
+    chains (class entry → class block → receptor records), one link an event
+    further ahead each: on a map bigger than the caches every link is a miss
+    the event would otherwise wait on (docs/performance.md). Only reads."""
+    n_ev, n_cls = ks.shape[0], cls_tab.shape[1]
+    if i + 3 < n_ev and ks[i + 3] < n_cls:
+        prefetch2(cls_tab, 0, ks[i + 3])
+    if i + 2 < n_ev and ks[i + 2] < n_cls:
+        k = ks[i + 2]
+        count = cls_tab[CT_COUNT, k]
+        if count > 0:
+            prefetch(members, cls_tab[CT_START, k])
+            prefetch(members, cls_tab[CT_START, k] + count - 1)
+    if i + 1 < n_ev and ks[i + 1] < n_cls:
+        k = ks[i + 1]
+        start = cls_tab[CT_START, k]
+        for j in range(start, start + cls_tab[CT_COUNT, k]):
+            prefetch2(rf, 0, members[j])
+
+
 @borrowing_kernel
 def feed_events_kernel(
     rf, ri, rl, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, ts, ks, ss, has_pose, out_i, out_f
@@ -714,6 +737,7 @@ def feed_events_kernel(
     """Process events in order until done or out of room; returns how many.
     ``xmax`` is scratch of ``max_modalities`` floats."""
     for i in range(ts.shape[0]):
+        _read_ahead(rf, cls_tab, members, ks, i)
         if not _feed(
             rf, ri, rl, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, ts[i], ks[i], ss[i],
             has_pose[i], out_i[i], out_f[i],
