@@ -274,9 +274,16 @@ def main() -> int:
     ap.add_argument(
         "--reference-max", type=int, default=10_000, help="largest map for the reference"
     )
-    ap.add_argument("--window", type=int, default=200_000, help="events per timed batch window")
-    ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("--snapshot-edges", type=int, default=1_000_000)
+    ap.add_argument(
+        "--window",
+        type=int,
+        default=200_000,
+        help=f"largest timed window, events (a window is size/5, at least {MIN_WINDOW})",
+    )
+    ap.add_argument("--repeats", type=int, default=5, help="timed windows per figure (median)")
+    ap.add_argument(
+        "--snapshot-edges", type=int, default=1_000_000, help="edges of the snapshot-timing map"
+    )
     ap.add_argument("--quick", action="store_true", help="small sizes, for a smoke run")
     args = ap.parse_args()
     sizes = [int(s) for s in args.sizes.split(",")]
