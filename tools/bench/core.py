@@ -5,7 +5,7 @@ one JSON object on stdout (progress on stderr). Every figure is a median of
 ``--repeats`` timed windows, measured in this process on the same synthetic
 stream: random walks through a world of P places with about 10 places per
 event class (each place's class fixed for the world, every walk starting
-anywhere, mostly forward, random jumps), timing jittered by 10 %. The map is
+anywhere, mostly forward, random jumps), timing jittered by 5 %. The map is
 grown on walks through the world and timed on a new walk through it, so the
 window mostly recognises places and the map keeps about its size.
 """
@@ -115,9 +115,9 @@ def bench_events(sizes: list[int], ref_max: int, window: int, repeats: int) -> l
         snap = lrn.to_bytes()
         row["receptors_actual"] = lrn.stats()["receptors"]
         row["edges_actual"] = lrn.stats()["edges"]
-        # long enough that the first pass over a map out of cache (the window
-        # starts after a gc) does not weigh: 2000 events at 10k receptors
-        # visit about each receptor once, and ran at two thirds of the rate
+        # long enough that the first pass over the map does not weigh: 2000
+        # events at 10k receptors visit about each receptor once (and, after a
+        # gc pass had evicted the map, ran at two thirds of the rate)
         n = max(MIN_WINDOW, min(window, size // 5))
         t, k, s = walk(n, max(20, size), 1000, t_end)
         tl, kl, sl = t.tolist(), k.tolist(), s.tolist()

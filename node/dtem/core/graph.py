@@ -333,15 +333,20 @@ def _stimulate(rf, ri, ef, ei, gs, pf, r, s, xmax, decay, alpha_idle):
     if rest > _EXP_ONE and m == 0.0 and x == 0.0:
         return alpha_idle, e_star, sensors, dropped
     f = 1.0 if rest > _EXP_ONE else 1.0 - math.exp(-rest)
-    alpha = 1.0 - math.exp(-s * f * (1.0 + pf[P_CA]) * (pf[P_EPS] + m + x))
-    return alpha, e_star, sensors, dropped
+    return _activity(pf, s, f, m, x), e_star, sensors, dropped
+
+
+@inlined
+def _activity(pf, s, f, m, x):
+    """Step 2's activity from stimulation ``s``, firing energy ``f``, internal
+    input ``m`` and cross input ``x``."""
+    return 1.0 - math.exp(-s * f * (1.0 + pf[P_CA]) * (pf[P_EPS] + m + x))
 
 
 @inlined
 def _idle_activity(pf, s):
-    """``_stimulate``'s activity with no input and full energy (m = x = 0, f = 1)."""
-    f, m, x = 1.0, 0.0, 0.0
-    return 1.0 - math.exp(-s * f * (1.0 + pf[P_CA]) * (pf[P_EPS] + m + x))
+    """``_stimulate``'s activity with no input and full energy."""
+    return _activity(pf, s, 1.0, 0.0, 0.0)
 
 
 @inlined
