@@ -137,6 +137,21 @@ def test_indices_beyond_int32_are_rejected(snapshot: bytes, name: str) -> None:
         Learner.from_bytes(_with_array(snapshot, name, too_big))
 
 
+@pytest.mark.parametrize(("name", "row"), [("ei", 0), ("ei", 1), ("ei", 4), ("ri", 5), ("ri", 8)])
+def test_links_outside_the_arrays_are_rejected(snapshot: bytes, name: str, row: int) -> None:
+    """An edge's ends and the list links must point into the snapshot's own
+    arrays: one that points past them (checksum intact) is refused before any
+    kernel follows it."""
+
+    def past_the_end(a):  # type: ignore[no-untyped-def]
+        a = a.copy()
+        a[row, 0] = a.shape[1] + 1000
+        return a
+
+    with pytest.raises(CorruptSnapshotError, match="links point outside"):
+        Learner.from_bytes(_with_array(snapshot, name, past_the_end))
+
+
 @pytest.mark.parametrize("data", [b"", b"garbage", msgpack.packb([1, 2, 3]), "text"])
 def test_garbage_is_rejected(data: object) -> None:
     with pytest.raises(SnapshotError):

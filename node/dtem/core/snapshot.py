@@ -177,6 +177,7 @@ def decode(data: bytes) -> Learner:
             raise CorruptSnapshotError("snapshot state does not match its parameters")
         if int(st.gs[g.G_NREC]) != nrec or int(st.gs[g.G_HWM]) != hwm:
             raise CorruptSnapshotError("snapshot counts do not match its arrays")
+        _check_links(st, nrec, hwm)
         clu = {k[4:]: v for k, v in arrays.items() if k.startswith("clu_")}
         lrn._clusterer = Clusterer.from_arrays(
             params.modality(lrn.modality).clustering, state["clusterer_dim"], clu
@@ -193,6 +194,21 @@ def decode(data: bytes) -> Learner:
         raise CorruptSnapshotError(f"snapshot content is damaged: {exc}") from exc
     _index(lrn, poses)
     return lrn
+
+
+def _check_links(st: g.GraphStore, nrec: int, hwm: int) -> None:
+    """Every index the kernels follow points into the arrays (or is -1)."""
+    ei = st.ei[:, :hwm]
+    links = (
+        (ei[g.EI_SRC], nrec), (ei[g.EI_DST], nrec),
+        (ei[g.EI_NEXT_IN], hwm), (ei[g.EI_PREV_IN], hwm),
+        (ei[g.EI_NEXT_OUT], hwm), (ei[g.EI_PREV_OUT], hwm),
+        (st.ri[g.RI_FIRST_IN, :nrec], hwm), (st.ri[g.RI_FIRST_OUT, :nrec], hwm),
+        (st.rl[g.RL_IN, :nrec], hwm), (st.rl[g.RL_OUT, :nrec], hwm),
+    )  # fmt: skip
+    for row, bound in links:
+        if row.size and (row.min() < -1 or row.max() >= bound):
+            raise CorruptSnapshotError("snapshot links point outside its arrays")
 
 
 def _index(lrn: Learner, poses: np.ndarray) -> None:
