@@ -17,13 +17,24 @@ reads sharing one (docs/performance.md).
   on two doubly linked lists, its source's outputs and its target's inputs,
   kept in creation order like the reference's Python lists; freed slots are
   reused through a free list;
-- ``cls_tab`` (int64, ``3 × n_classes``): start, count and capacity of each
+- ``cls_tab`` (int64, ``4 × n_classes``): start, count and capacity of each
   class's block in ``members`` (int64), which lists the class's receptors in
-  creation order. A full block moves to the end of ``members`` with twice its
-  capacity; ``gs[G_MEMBERS]`` is the end of the used part. The blocks are
-  rebuilt from ``RI_CLS`` on restore (:func:`rebuild_members`);
+  creation order, and the similarity of the class's last event (``cls_s``,
+  a float64 view of row ``CT_S``): that is the stimulation ``s`` of every one
+  of its receptors (step 2 stimulates all of them), kept once on the line the
+  event reads anyway instead of in each record. A full block moves to the
+  end of ``members`` with twice its capacity; ``gs[G_MEMBERS]`` is the end
+  of the used part. The blocks are rebuilt from ``RI_CLS`` on restore
+  (:func:`rebuild_members`);
 - ``gs``/``gf``: the scalars of the procedure (event counter, continuity, the
   activity lists ``ACT`` and ``D``, the cross-edge bundles) at fixed offsets.
+
+A receptor's record also holds ``RF_LATE``, a time after which none of its
+internal input edges can reach it (see :func:`_late`): step 2 skips walking
+the inputs of a receptor past it, which most receptors of a class are. It is
+derived: kept up to date wherever an edge's timing or its source's time
+changes, rebuilt on restore (:func:`rebuild_late`), never saved; kept and
+read on maps below ``TOUCH_FROM`` receptors only.
 
 Kernels take arrays and scalars only; :class:`GraphStore` unpacks the
 parameters into ``pf``/``pi``. Every decision mirrors
@@ -45,8 +56,9 @@ from .params import Params
 # (``rf``, words 0-3) and as int32 (``ri``, slots 8-15): all an event reads of
 # a receptor, as a class member, as an edge's source or as a hypothesis. The
 # list tails, read only to append an edge, are apart (``rl``, int32, 2 × cap).
+# A receptor's stimulation is its class's (``cls_s``); RF_LATE is derived.
 REC_WORDS = 8
-RF_ALPHA, RF_T, RF_S, RF_N = range(4)  # RF_N: event count, exact as a float below 2**53
+RF_ALPHA, RF_T, RF_LATE, RF_N = range(4)  # RF_N: event count, exact as a float below 2**53
 (
     RI_FIRST_IN,
     RI_FIRST_OUT,
@@ -59,7 +71,9 @@ RF_ALPHA, RF_T, RF_S, RF_N = range(4)  # RF_N: event count, exact as a float bel
 ) = range(8, 16)
 RL_IN, RL_OUT = range(2)
 MAX_RECORDS = 2**31  # receptors or edges: their indices are int32
-# where the receptor rows of the snapshot format (its version 2) live
+# where the receptor rows of the snapshot format (its version 2) live; its
+# stimulation row (RF_S) is the receptor's class's entry of ``cls_s``
+RF_S = -1
 SNAPSHOT_RF = (RF_ALPHA, RF_S, RF_T)
 SNAPSHOT_RI = (
     ("ri", RI_CLS), ("rf", RF_N), ("ri", RI_ID), ("ri", RI_SEQ), ("ri", RI_MOD),
@@ -95,7 +109,7 @@ NEI = 6
 ) = range(16)
 G_FIXED = 16
 # class table rows
-CT_START, CT_COUNT, CT_CAP = range(3)
+CT_START, CT_COUNT, CT_CAP, CT_S = range(4)  # CT_S: float64 bits
 CT_FIRST_CAP = 4
 # global float state
 GF_H, GF_LAST_T, GF_NEXT_T, GF_NEXT_EXPECT = range(4)
@@ -122,7 +136,8 @@ NGF = 4
     P_MARGIN,
     P_MAXDELAY,
     P_QSKIP,
-) = range(20)
+    P_LATE,
+) = range(21)
 # int params
 (
     PI_M,
@@ -154,6 +169,11 @@ OF_FIXED = 1
 # beyond _EXP_ONE (exp(-x) < 2**-54): shortcuts that give the same floats.
 _EXP_ZERO = 746.0
 _EXP_ONE = 40.0
+
+
+LATE_MARGIN = 1e-3
+"""Relative room :func:`_late` leaves over the skip exponent's edge, far
+beyond the rounding of either side's floats."""
 
 
 def idle_input_skip(eps: float) -> float:
@@ -196,6 +216,24 @@ def _edge_activity(rf, ef, ei, e, q_max=_EXP_ZERO):
     if zz > q_max * ss:
         return 0.0  # exp(-q) is exactly 0.0 in float64 (or, see P_QSKIP, as good as)
     return amp * math.exp(-(zz / ss))
+
+
+@inlined
+def _late(rf, ef, pf, e, src):
+    """When edge ``e`` from ``src`` stops counting for its target.
+
+    Step 2 skips an internal input edge whose exponent is past ``P_QSKIP``,
+    i.e. once ``τ·(t − t_src) − δ > √(2·P_QSKIP)·σ`` (``P_LATE`` is that
+    factor with ``LATE_MARGIN`` to spare); for τ > 0 that holds for every
+    ``t`` after ``t_src + (δ + P_LATE·σ)/τ``, plus an absolute term for the
+    rounding of ``t − t_src`` on large clocks. Infinite when τ is not
+    positive: no time is safe then.
+    """
+    tau = ef[EF_TAU, e]
+    if not tau > 0.0:
+        return math.inf
+    t0 = rf[RF_T, src]
+    return t0 + (ef[EF_DELTA, e] + pf[P_LATE] * ef[EF_SIGMA, e]) / tau + 1e-12 * abs(t0)
 
 
 @borrowing_kernel
@@ -246,6 +284,11 @@ def _create_edge(rf, ri, rl, ef, ei, gs, pf, a, b, omega):
         gs[G_NCROSS] += 1
     else:
         gs[G_NEDGES] += 1
+    if gs[G_NREC] < TOUCH_FROM:
+        if ri[RI_MOD, a] >= 0:
+            rf[RF_LATE, b] = math.inf  # its cross inputs decay on every visit: walk them
+        else:
+            rf[RF_LATE, b] = max(rf[RF_LATE, b], _late(rf, ef, pf, e, a))
     return e
 
 
@@ -417,6 +460,11 @@ def _imagine(rf, ri, ef, ei, gs, gf, pf, pi, xmax):
     ta = gf[GF_NEXT_EXPECT]
     r = gs[G_NEXT_DST]
     rf[RF_T, r] = ta
+    e = ri[RI_FIRST_OUT, r] if gs[G_NREC] < TOUCH_FROM else -1
+    while e >= 0:  # r's outputs count again from ta on
+        d = ei[EI_DST, e]
+        rf[RF_LATE, d] = max(rf[RF_LATE, d], _late(rf, ef, pf, e, r))
+        e = ei[EI_NEXT_OUT, e]
     alpha, _e, _s, _d = _stimulate(
         rf, ri, ef, ei, gs, pf, r, 1.0, xmax, False, _idle_activity(pf, 1.0)
     )
@@ -477,10 +525,31 @@ def rebuild_members(ri, n, cls_tab, members):
     return used
 
 
+@kernel
+def rebuild_late(rf, ri, ef, ei, gs, pf):
+    """``RF_LATE`` of every receptor from its input edges (``_late``; a
+    receptor with cross inputs is always walked)."""
+    for r in range(gs[G_NREC]):
+        rf[RF_LATE, r] = -math.inf
+    for e in range(gs[G_HWM]):
+        a = ei[EI_SRC, e]
+        if a < 0:
+            continue  # a free slot
+        b = ei[EI_DST, e]
+        if ri[RI_MOD, a] >= 0:
+            rf[RF_LATE, b] = math.inf
+        else:
+            rf[RF_LATE, b] = max(rf[RF_LATE, b], _late(rf, ef, pf, e, a))
+
+
 TOUCH_FROM = 16_384
 """Receptors from which an event first reads ahead (``_touch``): a smaller
 map (with its edges, under 2 MB) stays in a core's cache, where reading
-twice costs more than it saves (docs/performance.md)."""
+twice costs more than it saves, and there step 2 skips the receptors past
+their ``RF_LATE`` instead. On a bigger map keeping ``RF_LATE`` costs a miss
+on each output's target, more than the skip saves (docs/performance.md):
+from this size on it is neither kept nor read. Maps only grow, so a value
+not kept is never read again."""
 
 
 @inlined
@@ -521,8 +590,9 @@ def _touch(rf, ri, ef, ei, members, start, count):
 # ------------------------------------------------------------------ §3.1
 @inlined
 def _event(
-    rf, ri, rl, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, t, k, s, has_pose, out_i, out_f
-):
+    rf, ri, rl, ef, ei, cls_tab, cls_s, members, gs, gf, pf, pi, xmax,
+    t, k, s, has_pose, out_i, out_f,
+):  # fmt: skip
     gs[G_N] += 1
     n_ev = gs[G_N]
     off_act = pi[PI_OFF_ACT]
@@ -536,18 +606,31 @@ def _event(
     dropped = False
     start = cls_tab[CT_START, k] if k < cls_tab.shape[1] else 0
     count = cls_tab[CT_COUNT, k] if k < cls_tab.shape[1] else 0
-    if gs[G_NREC] >= TOUCH_FROM:
+    keep_late = gs[G_NREC] < TOUCH_FROM
+    if not keep_late:
         # the sum goes to scratch that _stimulate resets: it only keeps the loads
         xmax[0] = _touch(rf, ri, ef, ei, members, start, count)
     alpha_idle = _idle_activity(pf, s)
+    late_c = pf[P_LATE]
+    if k < cls_s.shape[0]:
+        cls_s[k] = s  # every receptor of class k: its stimulation
     for j in range(start, start + count):
         r = members[j]
-        rf[RF_S, r] = s
         rf[RF_T, r] = t
-        alpha, e_star, sensors, dropped_in = _stimulate(
-            rf, ri, ef, ei, gs, pf, r, s, xmax, True, alpha_idle
-        )
-        dropped |= dropped_in
+        if keep_late and t > rf[RF_LATE, r]:
+            # no input can reach r (``_late``): what _stimulate would find
+            e_star = -1
+            sensors = 1
+            rest = pf[P_CR] * (gs[G_N] - rf[RF_N, r])
+            if rest > _EXP_ONE:
+                alpha = alpha_idle
+            else:
+                alpha = _activity(pf, s, 1.0 - math.exp(-rest), 0.0, 0.0)
+        else:
+            alpha, e_star, sensors, dropped_in = _stimulate(
+                rf, ri, ef, ei, gs, pf, r, s, xmax, True, alpha_idle
+            )
+            dropped |= dropped_in
         rf[RF_ALPHA, r] = alpha
         ri[RI_SENSORS, r] = sensors
         if alpha > a_high:
@@ -563,17 +646,29 @@ def _event(
                 )
             else:
                 tau_new = ef[EF_TAU, e_star]
+        tau_out = tau_new if alpha > a_low else 1.0
+        # r's outputs count again from t on: their targets' RF_LATE is _late's,
+        # with the division by τ, the same for all of them, done once
+        if tau_out > 0.0:
+            inv_tau, late_t = 1.0 / tau_out, t + 1e-12 * abs(t)
+        else:
+            inv_tau, late_t = 0.0, math.inf
         e = ri[RI_FIRST_OUT, r]
         while e >= 0:
-            ef[EF_TAU, e] = tau_new if alpha > a_low else 1.0
+            ef[EF_TAU, e] = tau_out
             ef[EF_OMEGA, e] -= s * ef[EF_LAM, e] * pf[P_CD] * ef[EF_OMEGA, e]
             dropped |= ef[EF_OMEGA, e] < pf[P_OMEGAMIN]
+            if keep_late:
+                d = ei[EI_DST, e]
+                late = late_t + (ef[EF_DELTA, e] + late_c * ef[EF_SIGMA, e]) * inv_tau
+                rf[RF_LATE, d] = max(rf[RF_LATE, d], late)
             e = ei[EI_NEXT_OUT, e]
         if alpha > a_low:
             _insert_act(rf, gs, pi, r)
     a0 = gs[off_act] if gs[G_ACT_N] > 0 else -1
     # 3. adaptation of the winner's input edges
     if a0 >= 0:
+        late = -math.inf  # A0's inputs move: its RF_LATE anew
         e = ri[RI_FIRST_IN, a0]
         while e >= 0:
             a = _edge_activity(rf, ef, ei, e)
@@ -586,7 +681,12 @@ def _event(
             ef[EF_DELTA, e] = delta + g * (ef[EF_TAU, e] * dt - delta)
             ef[EF_OMEGA, e] += g * (1.0 - ef[EF_OMEGA, e])
             ef[EF_LAM, e] -= s * a * pf[P_CLAMBDA] * ef[EF_LAM, e]
+            if keep_late:
+                src = ei[EI_SRC, e]
+                late = math.inf if ri[RI_MOD, src] >= 0 else max(late, _late(rf, ef, pf, e, src))
             e = ei[EI_NEXT_IN, e]
+        if keep_late:
+            rf[RF_LATE, a0] = late
     # 4. continuity
     linked = False
     if a0 >= 0 and o0 >= 0:
@@ -618,8 +718,8 @@ def _event(
             gs[G_NREC] += 1
             c = created
             rf[RF_ALPHA, c] = 0.0
-            rf[RF_S, c] = s
             rf[RF_T, c] = t
+            rf[RF_LATE, c] = -math.inf  # no inputs yet
             ri[RI_CLS, c] = k
             rf[RF_N, c] = n_ev
             ri[RI_ID, c] = gs[G_NLOCAL]
@@ -682,8 +782,9 @@ def _event(
 
 @inlined
 def _feed(
-    rf, ri, rl, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, t, k, s, has_pose, out_i, out_f
-):
+    rf, ri, rl, ef, ei, cls_tab, cls_s, members, gs, gf, pf, pi, xmax,
+    t, k, s, has_pose, out_i, out_f,
+):  # fmt: skip
     """One event, after imagining the anticipated events due strictly before
     its time (§4, written to its output row); False, untouched, when the
     storage lacks room for it."""
@@ -708,8 +809,9 @@ def _feed(
         npred += 1
     out_i[OI_NPRED] = npred
     _event(
-        rf, ri, rl, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, t, k, s, has_pose, out_i, out_f
-    )
+        rf, ri, rl, ef, ei, cls_tab, cls_s, members, gs, gf, pf, pi, xmax,
+        t, k, s, has_pose, out_i, out_f,
+    )  # fmt: skip
     return True
 
 
@@ -737,15 +839,16 @@ def _read_ahead(rf, cls_tab, members, ks, i):
 
 @borrowing_kernel
 def feed_events_kernel(
-    rf, ri, rl, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, ts, ks, ss, has_pose, out_i, out_f
-):
+    rf, ri, rl, ef, ei, cls_tab, cls_s, members, gs, gf, pf, pi, xmax,
+    ts, ks, ss, has_pose, out_i, out_f,
+):  # fmt: skip
     """Process events in order until done or out of room; returns how many.
     ``xmax`` is scratch of ``max_modalities`` floats."""
     for i in range(ts.shape[0]):
         _read_ahead(rf, cls_tab, members, ks, i)
         if not _feed(
-            rf, ri, rl, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, ts[i], ks[i], ss[i],
-            has_pose[i], out_i[i], out_f[i],
+            rf, ri, rl, ef, ei, cls_tab, cls_s, members, gs, gf, pf, pi, xmax,
+            ts[i], ks[i], ss[i], has_pose[i], out_i[i], out_f[i],
         ):  # fmt: skip
             return i
     return ts.shape[0]
@@ -753,12 +856,14 @@ def feed_events_kernel(
 
 @borrowing_kernel
 def feed_one_kernel(
-    rf, ri, rl, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, t, k, s, has_pose, out_i, out_f
-):
+    rf, ri, rl, ef, ei, cls_tab, cls_s, members, gs, gf, pf, pi, xmax,
+    t, k, s, has_pose, out_i, out_f,
+):  # fmt: skip
     """One event from scalars (the per-call path: no input arrays to fill)."""
     return _feed(
-        rf, ri, rl, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, t, k, s, has_pose, out_i, out_f
-    )
+        rf, ri, rl, ef, ei, cls_tab, cls_s, members, gs, gf, pf, pi, xmax,
+        t, k, s, has_pose, out_i, out_f,
+    )  # fmt: skip
 
 
 @borrowing_kernel
@@ -823,7 +928,7 @@ def anticipate_kernel(rf, ri, ef, ei, gs, gf, pf, pi, xmax, now):
 
 # --------------------------------------------------------------- storage
 _A = np.ndarray
-_Arrays = tuple[_A, _A, _A, _A, _A, _A, _A, _A, _A, _A, _A, _A]
+_Arrays = tuple[_A, _A, _A, _A, _A, _A, _A, _A, _A, _A, _A, _A, _A]
 
 
 class GraphStore:
@@ -853,6 +958,7 @@ class GraphStore:
                 p.anticipation_margin,
                 p.max_delay,
                 idle_input_skip(p.eps),
+                math.sqrt(2.0 * idle_input_skip(p.eps)) * (1.0 + LATE_MARGIN),
             ],
             dtype=np.float64,
         )
@@ -884,7 +990,8 @@ class GraphStore:
         self.rf, self.ri = _receptor_records(rec_cap)
         self.rl = _tails(rec_cap)
         self.ef, self.ei = _edge_records(edge_cap)
-        self.cls_tab = np.zeros((3, 64), dtype=np.int64, order="F")
+        self.cls_tab = np.zeros((4, 64), dtype=np.int64, order="F")
+        self.cls_s = _similarities(self.cls_tab)
         self.members = np.full(4 * rec_cap, -1, dtype=np.int64)
         # scratch for the kernels: one activity per remote modality
         self.xmax = np.zeros(max(p.max_modalities, 1), dtype=np.float64)
@@ -898,6 +1005,7 @@ class GraphStore:
             self.ef,
             self.ei,
             self.cls_tab,
+            self.cls_s,
             self.members,
             self.gs,
             self.gf,
@@ -929,7 +1037,7 @@ class GraphStore:
             cap = _doubled(self.ef.shape[1], int(self.gs[G_HWM]) + edges)
             self.ef, self.ei = _widened(self.ef, cap, _edge_records)
         if max_cls >= self.cls_tab.shape[1]:
-            self.cls_tab = _widen(self.cls_tab, _doubled(self.cls_tab.shape[1], max_cls + 1), 0)
+            self._widen_classes(max_cls)
         # a class block may move on each new receptor: room for that, twice over
         biggest = int(self.cls_tab[CT_CAP].max(initial=0))
         need = int(self.gs[G_MEMBERS]) + 4 * receptors + 2 * max(2 * biggest, CT_FIRST_CAP)
@@ -955,7 +1063,7 @@ class GraphStore:
         of the first n receptors."""
         rf = np.empty((len(SNAPSHOT_RF), n))
         for j, f in enumerate(SNAPSHOT_RF):
-            rf[j] = self.rf[f, :n]
+            rf[j] = self.stimulations(n) if f == RF_S else self.rf[f, :n]
         ri = np.empty((len(SNAPSHOT_RI), n), dtype=np.int64)
         for j, (view, f) in enumerate(SNAPSHOT_RI):
             ri[j] = getattr(self, view)[f, :n]
@@ -970,16 +1078,50 @@ class GraphStore:
             raise ValueError("receptor fields of the wrong shape")
         self.rf, self.ri = _receptor_records(cap)
         self.rl = _tails(cap)
-        for j, f in enumerate(SNAPSHOT_RF):
-            self.rf[f, :n] = rf[j]
+        self.cls_s[:] = 0.0
         for j, (view, f) in enumerate(SNAPSHOT_RI):
             row = ri[j]
             if view != "rf" and n and (row.min() < -1 or row.max() >= 2**31):
                 raise ValueError("receptor fields out of range")
             getattr(self, view)[f, :n] = row
+        for j, f in enumerate(SNAPSHOT_RF):
+            if f == RF_S:
+                self._set_stimulations(rf[j])
+            else:
+                self.rf[f, :n] = rf[j]
+
+    def stimulations(self, n: int) -> np.ndarray:
+        """The stimulation ``s`` of the first n receptors: their class's last
+        similarity (``cls_s``); 0.0 for mirrors and blank slots."""
+        k = self.ri[RI_CLS, :n]
+        local = (self.ri[RI_MOD, :n] < 0) & (k >= 0) & (k < self.cls_s.size)
+        return np.where(local, self.cls_s[np.where(local, k, 0)], 0.0)
+
+    def _set_stimulations(self, s: np.ndarray) -> None:
+        """``cls_s`` from the receptors' stimulations (as this store saves
+        them they agree within a class; if not, one of them is kept: no step
+        of the procedure reads a receptor's ``s``)."""
+        n = s.size
+        k = self.ri[RI_CLS, :n]
+        local = np.flatnonzero((self.ri[RI_MOD, :n] < 0) & (k >= 0))
+        top = int(k[local].max(initial=-1))
+        if top >= self.cls_s.size:
+            self._widen_classes(top)
+        self.cls_s[k[local]] = s[local]
+
+    def _widen_classes(self, max_cls: int) -> None:
+        """Room for class ``max_cls`` in ``cls_tab`` (and its view ``cls_s``)."""
+        cap = _doubled(self.cls_tab.shape[1], max_cls + 1)
+        self.cls_tab = _widen(self.cls_tab, cap, 0)  # bits 0: similarity 0.0
+        self.cls_s = _similarities(self.cls_tab)
+
+    def rebuild_late(self) -> None:
+        """Every receptor's ``RF_LATE`` from its input edges (after a restore)."""
+        rebuild_late(self.rf, self.ri, self.ef, self.ei, self.gs, self.pf)
 
     def clear_receptor(self, r: int) -> None:
-        """Receptor slot ``r`` as a new one: floats 0, links and ints -1."""
+        """Receptor slot ``r`` as a new one: floats 0 (``RF_LATE`` -inf: no
+        inputs), links and ints -1."""
         self.rf.T[r] = _RECEPTOR_BLANK
         self.rl[:, r] = -1
 
@@ -1008,6 +1150,12 @@ class GraphStore:
         return OI_FIXED + NH * mp + 2 * mi, OF_FIXED + mp + 2 * mi
 
 
+def _similarities(cls_tab: np.ndarray) -> np.ndarray:
+    """Row ``CT_S`` of the class table as float64: each class's last similarity."""
+    row: np.ndarray = cls_tab.view(np.float64)[CT_S]
+    return row
+
+
 def _blank(words: int, ints: range) -> np.ndarray:
     """A new record: float words 0.0, the int32 slots ``ints`` -1."""
     rec = np.zeros(words)
@@ -1016,6 +1164,7 @@ def _blank(words: int, ints: range) -> np.ndarray:
 
 
 _RECEPTOR_BLANK = _blank(REC_WORDS, range(RI_FIRST_IN, RI_HASPOSE + 1))
+_RECEPTOR_BLANK[RF_LATE] = -math.inf  # no inputs
 _EDGE_BLANK = _blank(EDGE_WORDS, range(EI_FIRST, EI_FIRST + NEI))
 
 

@@ -178,6 +178,7 @@ def decode(data: bytes) -> Learner:
         if int(st.gs[g.G_NREC]) != nrec or int(st.gs[g.G_HWM]) != hwm:
             raise CorruptSnapshotError("snapshot counts do not match its arrays")
         _check_links(st, nrec, hwm)
+        st.rebuild_late()  # derived, not saved
         clu = {k[4:]: v for k, v in arrays.items() if k.startswith("clu_")}
         lrn._clusterer = Clusterer.from_arrays(
             params.modality(lrn.modality).clustering, state["clusterer_dim"], clu
