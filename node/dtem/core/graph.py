@@ -590,9 +590,8 @@ def _touch(rf, ri, ef, ei, members, start, count):
 # ------------------------------------------------------------------ §3.1
 @inlined
 def _event(
-    rf, ri, rl, ef, ei, cls_tab, cls_s, members, gs, gf, pf, pi, xmax,
-    t, k, s, has_pose, out_i, out_f,
-):  # fmt: skip
+    rf, ri, rl, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, t, k, s, has_pose, out_i, out_f
+):
     gs[G_N] += 1
     n_ev = gs[G_N]
     off_act = pi[PI_OFF_ACT]
@@ -612,8 +611,8 @@ def _event(
         xmax[0] = _touch(rf, ri, ef, ei, members, start, count)
     alpha_idle = _idle_activity(pf, s)
     late_c = pf[P_LATE]
-    if k < cls_s.shape[0]:
-        cls_s[k] = s  # every receptor of class k: its stimulation
+    if k < cls_tab.shape[1]:
+        cls_tab.view(np.float64)[CT_S, k] = s  # every receptor of class k: its stimulation
     for j in range(start, start + count):
         r = members[j]
         rf[RF_T, r] = t
@@ -782,9 +781,8 @@ def _event(
 
 @inlined
 def _feed(
-    rf, ri, rl, ef, ei, cls_tab, cls_s, members, gs, gf, pf, pi, xmax,
-    t, k, s, has_pose, out_i, out_f,
-):  # fmt: skip
+    rf, ri, rl, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, t, k, s, has_pose, out_i, out_f
+):
     """One event, after imagining the anticipated events due strictly before
     its time (§4, written to its output row); False, untouched, when the
     storage lacks room for it."""
@@ -809,9 +807,8 @@ def _feed(
         npred += 1
     out_i[OI_NPRED] = npred
     _event(
-        rf, ri, rl, ef, ei, cls_tab, cls_s, members, gs, gf, pf, pi, xmax,
-        t, k, s, has_pose, out_i, out_f,
-    )  # fmt: skip
+        rf, ri, rl, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, t, k, s, has_pose, out_i, out_f
+    )
     return True
 
 
@@ -839,16 +836,15 @@ def _read_ahead(rf, cls_tab, members, ks, i):
 
 @borrowing_kernel
 def feed_events_kernel(
-    rf, ri, rl, ef, ei, cls_tab, cls_s, members, gs, gf, pf, pi, xmax,
-    ts, ks, ss, has_pose, out_i, out_f,
-):  # fmt: skip
+    rf, ri, rl, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, ts, ks, ss, has_pose, out_i, out_f
+):
     """Process events in order until done or out of room; returns how many.
     ``xmax`` is scratch of ``max_modalities`` floats."""
     for i in range(ts.shape[0]):
         _read_ahead(rf, cls_tab, members, ks, i)
         if not _feed(
-            rf, ri, rl, ef, ei, cls_tab, cls_s, members, gs, gf, pf, pi, xmax,
-            ts[i], ks[i], ss[i], has_pose[i], out_i[i], out_f[i],
+            rf, ri, rl, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, ts[i], ks[i], ss[i],
+            has_pose[i], out_i[i], out_f[i],
         ):  # fmt: skip
             return i
     return ts.shape[0]
@@ -856,14 +852,12 @@ def feed_events_kernel(
 
 @borrowing_kernel
 def feed_one_kernel(
-    rf, ri, rl, ef, ei, cls_tab, cls_s, members, gs, gf, pf, pi, xmax,
-    t, k, s, has_pose, out_i, out_f,
-):  # fmt: skip
+    rf, ri, rl, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, t, k, s, has_pose, out_i, out_f
+):
     """One event from scalars (the per-call path: no input arrays to fill)."""
     return _feed(
-        rf, ri, rl, ef, ei, cls_tab, cls_s, members, gs, gf, pf, pi, xmax,
-        t, k, s, has_pose, out_i, out_f,
-    )  # fmt: skip
+        rf, ri, rl, ef, ei, cls_tab, members, gs, gf, pf, pi, xmax, t, k, s, has_pose, out_i, out_f
+    )
 
 
 @borrowing_kernel
@@ -928,7 +922,7 @@ def anticipate_kernel(rf, ri, ef, ei, gs, gf, pf, pi, xmax, now):
 
 # --------------------------------------------------------------- storage
 _A = np.ndarray
-_Arrays = tuple[_A, _A, _A, _A, _A, _A, _A, _A, _A, _A, _A, _A, _A]
+_Arrays = tuple[_A, _A, _A, _A, _A, _A, _A, _A, _A, _A, _A, _A]
 
 
 class GraphStore:
@@ -1005,7 +999,6 @@ class GraphStore:
             self.ef,
             self.ei,
             self.cls_tab,
-            self.cls_s,
             self.members,
             self.gs,
             self.gf,
