@@ -25,7 +25,7 @@ def test_records_start_on_cache_lines_and_fill_them() -> None:
     assert st.rf.flags.f_contiguous and st.ri.flags.f_contiguous
     assert st.ef.flags.f_contiguous and st.ei.flags.f_contiguous
     # the int32 slots of the record's one line follow its float words
-    floats = (g.RF_ALPHA, g.RF_T, g.RF_S, g.RF_N)
+    floats = (g.RF_ALPHA, g.RF_T, g.RF_LATE, g.RF_N)
     ints = (g.RI_FIRST_IN, g.RI_FIRST_OUT, g.RI_MOD, g.RI_SENSORS, g.RI_CLS, g.RI_ID, g.RI_SEQ)
     assert 2 * (max(floats) + 1) <= min(ints) and max(*ints, g.RI_HASPOSE) < 2 * g.REC_WORDS
 

@@ -72,9 +72,10 @@ RF_ALPHA, RF_T, RF_LATE, RF_N = range(4)  # RF_N: event count, exact as a float 
 RL_IN, RL_OUT = range(2)
 MAX_RECORDS = 2**31  # receptors or edges: their indices are int32
 # where the receptor rows of the snapshot format (its version 2) live; its
-# stimulation row (RF_S) is the receptor's class's entry of ``cls_s``
-RF_S = -1
-SNAPSHOT_RF = (RF_ALPHA, RF_S, RF_T)
+# stimulation row is no record field (indexing with RF_S fails) but the
+# receptor's class's entry of ``cls_s``
+RF_S = "s"
+SNAPSHOT_RF: tuple[int | str, ...] = (RF_ALPHA, RF_S, RF_T)
 SNAPSHOT_RI = (
     ("ri", RI_CLS), ("rf", RF_N), ("ri", RI_ID), ("ri", RI_SEQ), ("ri", RI_MOD),
     ("ri", RI_FIRST_IN), ("rl", RL_IN), ("ri", RI_FIRST_OUT), ("rl", RL_OUT),
@@ -1056,7 +1057,7 @@ class GraphStore:
         of the first n receptors."""
         rf = np.empty((len(SNAPSHOT_RF), n))
         for j, f in enumerate(SNAPSHOT_RF):
-            rf[j] = self.stimulations(n) if f == RF_S else self.rf[f, :n]
+            rf[j] = self.rf[f, :n] if isinstance(f, int) else self.stimulations(n)
         ri = np.empty((len(SNAPSHOT_RI), n), dtype=np.int64)
         for j, (view, f) in enumerate(SNAPSHOT_RI):
             ri[j] = getattr(self, view)[f, :n]
@@ -1077,11 +1078,11 @@ class GraphStore:
             if view != "rf" and n and (row.min() < -1 or row.max() >= 2**31):
                 raise ValueError("receptor fields out of range")
             getattr(self, view)[f, :n] = row
-        for j, f in enumerate(SNAPSHOT_RF):
-            if f == RF_S:
-                self._set_stimulations(rf[j])
+        for j, field in enumerate(SNAPSHOT_RF):
+            if isinstance(field, int):
+                self.rf[field, :n] = rf[j]
             else:
-                self.rf[f, :n] = rf[j]
+                self._set_stimulations(rf[j])
 
     def stimulations(self, n: int) -> np.ndarray:
         """The stimulation ``s`` of the first n receptors: their class's last
