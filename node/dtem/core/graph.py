@@ -614,6 +614,11 @@ def _event(
     late_c = pf[P_LATE]
     if k < cls_tab.shape[1]:
         cls_tab.view(np.float64)[CT_S, k] = s  # every receptor of class k: its stimulation
+    # loop invariants in locals: stores to gs, rf and ef inside the loop could
+    # alias pf or gs for all numba knows, so it would reload them every time
+    c_r, c_d, omega_min, m_keep = pf[P_CR], pf[P_CD], pf[P_OMEGAMIN], pi[PI_M]
+    late_now = t + 1e-12 * abs(t)
+    act_floor = -math.inf  # the last activity of a full ACT: nothing at or below it joins
     for j in range(start, start + count):
         r = members[j]
         rf[RF_T, r] = t
@@ -621,7 +626,7 @@ def _event(
             # no input can reach r (``_late``): what _stimulate would find
             e_star = -1
             sensors = 1
-            rest = pf[P_CR] * (gs[G_N] - rf[RF_N, r])
+            rest = c_r * (n_ev - rf[RF_N, r])
             if rest > _EXP_ONE:
                 alpha = alpha_idle
             else:
@@ -650,21 +655,23 @@ def _event(
         # r's outputs count again from t on: their targets' RF_LATE is _late's,
         # with the division by τ, the same for all of them, done once
         if tau_out > 0.0:
-            inv_tau, late_t = 1.0 / tau_out, t + 1e-12 * abs(t)
+            inv_tau, late_t = 1.0 / tau_out, late_now
         else:
             inv_tau, late_t = 0.0, math.inf
         e = ri[RI_FIRST_OUT, r]
         while e >= 0:
             ef[EF_TAU, e] = tau_out
-            ef[EF_OMEGA, e] -= s * ef[EF_LAM, e] * pf[P_CD] * ef[EF_OMEGA, e]
-            dropped |= ef[EF_OMEGA, e] < pf[P_OMEGAMIN]
+            ef[EF_OMEGA, e] -= s * ef[EF_LAM, e] * c_d * ef[EF_OMEGA, e]
+            dropped |= ef[EF_OMEGA, e] < omega_min
             if keep_late:
                 d = ei[EI_DST, e]
                 late = late_t + (ef[EF_DELTA, e] + late_c * ef[EF_SIGMA, e]) * inv_tau
                 rf[RF_LATE, d] = max(rf[RF_LATE, d], late)
             e = ei[EI_NEXT_OUT, e]
-        if alpha > a_low:
+        if alpha > a_low and not act_floor >= alpha:
             _insert_act(rf, gs, pi, r)
+            if gs[G_ACT_N] == m_keep:  # entries keep their activity through step 2
+                act_floor = rf[RF_ALPHA, gs[off_act + m_keep - 1]]
     a0 = gs[off_act] if gs[G_ACT_N] > 0 else -1
     # 3. adaptation of the winner's input edges
     if a0 >= 0:
