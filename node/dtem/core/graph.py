@@ -621,6 +621,12 @@ def _event(
     act_floor = -math.inf  # the last activity of a full ACT: nothing at or below it joins
     for j in range(start, start + count):
         r = members[j]
+        if keep_late and j + 2 < start + count:
+            # what _touch reads ahead on a big map: here the first output of
+            # the receptor after next (its record came with the read-ahead)
+            e_ahead = ri[RI_FIRST_OUT, members[j + 2]]
+            if e_ahead >= 0:
+                prefetch2(ef, 0, e_ahead)
         rf[RF_T, r] = t
         if keep_late and t > rf[RF_LATE, r]:
             # no input can reach r (``_late``): what _stimulate would find
