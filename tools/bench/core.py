@@ -3,7 +3,8 @@
 Run: ``python tools/bench/core.py [--quick] [--sizes 1000,10000,...]``; prints
 one JSON object on stdout (progress on stderr). Every figure is a median of
 ``--repeats`` timed windows, measured in this process on the same synthetic
-stream: random walks through a world of P places with about 10 places per
+stream, the learners' windows taking turns (a ratio is the median of each
+round's ratio): random walks through a world of P places with about 10 places per
 event class (each place's class fixed for the world, every walk starting
 anywhere, mostly forward, random jumps), timing jittered by 5 %. The map is
 grown on walks through the world and timed on a new walk through it, so the
@@ -15,6 +16,7 @@ from __future__ import annotations
 import argparse
 import gc
 import json
+import operator
 import platform
 import statistics
 import sys
@@ -106,7 +108,10 @@ def grown(cls: type, receptors: int, seed: int = 0) -> tuple[Any, float]:
 
 def bench_events(sizes: list[int], ref_max: int, window: int, repeats: int) -> list[dict[str, Any]]:
     """Events/s at each map size. Each timed window starts from the same grown
-    map (restored from its snapshot), so the map stays at its size."""
+    map (restored from its snapshot), so the map stays at its size. The
+    figures' windows take turns (numba's four, then the reference's, in each
+    round), so that a round's ratios compare two learners under the same load
+    of this shared machine; ratios are medians of the rounds' ratios."""
     rows = []
     for size in sizes:
         log(f"events: growing a map of {size} receptors")
@@ -123,22 +128,21 @@ def bench_events(sizes: list[int], ref_max: int, window: int, repeats: int) -> l
         tl, kl, sl = t.tolist(), k.tolist(), s.tolist()
 
         def timed(feed: Callable[[Any], None], restore: Callable[[], Any]) -> float:
-            rates = []
-            for _ in range(repeats):
-                # a gc pass walks the whole heap and evicts the map from the
-                # caches: before the restore, so that every figure (kernel
-                # alone too) starts from a map just written, as a running
-                # node's map is in use; the restored objects are then frozen,
-                # so that no gc pass during the window walks them (the
-                # reference's map is all Python objects)
-                gc.collect()
-                fresh = restore()
-                gc.freeze()
-                t0 = time.perf_counter()
-                feed(fresh)
-                rates.append(n / (time.perf_counter() - t0))
-                gc.unfreeze()
-            return statistics.median(rates)
+            """One window's events/s."""
+            # a gc pass walks the whole heap and evicts the map from the
+            # caches: before the restore, so that every figure (kernel alone
+            # too) starts from a map just written, as a running node's map is
+            # in use; the restored objects are then frozen, so that no gc pass
+            # during the window walks them (the reference's map is all Python
+            # objects)
+            gc.collect()
+            fresh = restore()
+            gc.freeze()
+            t0 = time.perf_counter()
+            feed(fresh)
+            rate = n / (time.perf_counter() - t0)
+            gc.unfreeze()
+            return rate
 
         def per_call(x: Any) -> None:
             for i in range(n):
@@ -147,19 +151,17 @@ def bench_events(sizes: list[int], ref_max: int, window: int, repeats: int) -> l
         def kernel_only() -> float:
             """The event kernel alone on the same window, storage grown beforehand:
             what feed_events costs without building its Update objects."""
-            rates = []
-            for _ in range(repeats):
-                gc.collect()
-                st = Learner.from_bytes(snap)._g  # a diagnostic: reaches into the store
-                st.ensure(receptors=n, edges=st.edges_per_event() * n, max_cls=int(k.max()))
-                wi, wf = st.out_layout()
-                oi, of = np.empty((n, wi), dtype=np.int64), np.empty((n, wf))
-                has = np.zeros(n, dtype=np.int64)
-                t0 = time.perf_counter()
-                done = g.feed_events_kernel(*st.arrays(), t, k, s, has, oi, of)
-                rates.append(n / (time.perf_counter() - t0))
-                assert done == n, (done, n)
-            return statistics.median(rates)
+            gc.collect()
+            st = Learner.from_bytes(snap)._g  # a diagnostic: reaches into the store
+            st.ensure(receptors=n, edges=st.edges_per_event() * n, max_cls=int(k.max()))
+            wi, wf = st.out_layout()
+            oi, of = np.empty((n, wi), dtype=np.int64), np.empty((n, wf))
+            has = np.zeros(n, dtype=np.int64)
+            t0 = time.perf_counter()
+            done = g.feed_events_kernel(*st.arrays(), t, k, s, has, oi, of)
+            rate = n / (time.perf_counter() - t0)
+            assert done == n, (done, n)
+            return rate
 
         def restore() -> Learner:
             # room for the window: whether it happens to straddle a doubling of
@@ -168,28 +170,32 @@ def bench_events(sizes: list[int], ref_max: int, window: int, repeats: int) -> l
             x.reserve(n)
             return x
 
-        row["doubling_s"] = doubling_seconds(snap)
-        row["window_events"] = n
-        row["numba_batch_events_per_s"] = timed(lambda x: x.feed_events(t, k, s), restore)
-        row["numba_batch_read_events_per_s"] = timed(
-            lambda x: read_all(x.feed_events(t, k, s)), restore
-        )
-        row["numba_per_call_events_per_s"] = timed(per_call, restore)
-        row["numba_kernel_only_events_per_s"] = kernel_only()
+        figures: dict[str, Callable[[], float]] = {
+            "numba_batch": lambda: timed(lambda x: x.feed_events(t, k, s), restore),
+            "numba_batch_read": lambda: timed(lambda x: read_all(x.feed_events(t, k, s)), restore),
+            "numba_per_call": lambda: timed(per_call, restore),
+            "numba_kernel_only": kernel_only,
+        }
         if size <= ref_max:
             log(f"events: reference at {size} receptors")
             ref, _ = grown(ReferenceLearner, size)
             ref_snap = ref.to_bytes()
             # the same window as numba's: a part of it would not be the same stream
-            row["reference_events_per_s"] = timed(
+            figures["reference"] = lambda: timed(
                 per_call, lambda: ReferenceLearner.from_bytes(ref_snap)
             )
-            row["speedup_batch_vs_reference"] = (
-                row["numba_batch_events_per_s"] / row["reference_events_per_s"]
-            )
-            row["speedup_per_call_vs_reference"] = (
-                row["numba_per_call_events_per_s"] / row["reference_events_per_s"]
-            )
+        rounds: dict[str, list[float]] = {name: [] for name in figures}
+        for _ in range(repeats):
+            for name, window_rate in figures.items():
+                rounds[name].append(window_rate())
+        row["doubling_s"] = doubling_seconds(snap)
+        row["window_events"] = n
+        for name, rates in rounds.items():
+            row[f"{name}_events_per_s"] = statistics.median(rates)
+        if "reference" in rounds:
+            for name in ("batch", "per_call", "kernel_only"):
+                ratios = map(operator.truediv, rounds[f"numba_{name}"], rounds["reference"])
+                row[f"speedup_{name}_vs_reference"] = statistics.median(ratios)
         rows.append(row)
         log(json.dumps(row))
     return rows
