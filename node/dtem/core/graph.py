@@ -237,6 +237,19 @@ def _late(rf, ef, pf, e, src):
     return t0 + (ef[EF_DELTA, e] + pf[P_LATE] * ef[EF_SIGMA, e]) / tau + 1e-12 * abs(t0)
 
 
+@inlined
+def _input_late(rf, ri, ef, pf, e, src):
+    """``_late`` of input edge ``e``, infinite from a mirror: a receptor with
+    cross inputs is always walked (they decay on every visit)."""
+    return math.inf if ri[RI_MOD, src] >= 0 else _late(rf, ef, pf, e, src)
+
+
+@inlined
+def _keeps_late(gs):
+    """Whether ``RF_LATE`` is kept and read at this map's size (``TOUCH_FROM``)."""
+    return gs[G_NREC] < TOUCH_FROM
+
+
 @borrowing_kernel
 def _create_edge(rf, ri, rl, ef, ei, gs, pf, a, b, omega):
     """``create_edge(a, b)`` of §3.1; returns the edge or -1."""
@@ -285,11 +298,8 @@ def _create_edge(rf, ri, rl, ef, ei, gs, pf, a, b, omega):
         gs[G_NCROSS] += 1
     else:
         gs[G_NEDGES] += 1
-    if gs[G_NREC] < TOUCH_FROM:
-        if ri[RI_MOD, a] >= 0:
-            rf[RF_LATE, b] = math.inf  # its cross inputs decay on every visit: walk them
-        else:
-            rf[RF_LATE, b] = max(rf[RF_LATE, b], _late(rf, ef, pf, e, a))
+    if _keeps_late(gs):
+        rf[RF_LATE, b] = max(rf[RF_LATE, b], _input_late(rf, ri, ef, pf, e, a))
     return e
 
 
@@ -374,10 +384,18 @@ def _stimulate(rf, ri, ef, ei, gs, pf, r, s, xmax, decay, alpha_idle):
             sensors += 1
     x = min(pf[P_KAPPA], total)
     rest = pf[P_CR] * (gs[G_N] - rf[RF_N, r])
+    return _charged_activity(pf, s, rest, m, x, alpha_idle), e_star, sensors, dropped
+
+
+@inlined
+def _charged_activity(pf, s, rest, m, x, alpha_idle):
+    """``_activity`` with the firing energy of ``rest`` (``c_r`` × events since
+    the receptor last fired); ``alpha_idle`` when that is full and no input
+    arrives."""
     if rest > _EXP_ONE and m == 0.0 and x == 0.0:
-        return alpha_idle, e_star, sensors, dropped
+        return alpha_idle
     f = 1.0 if rest > _EXP_ONE else 1.0 - math.exp(-rest)
-    return _activity(pf, s, f, m, x), e_star, sensors, dropped
+    return _activity(pf, s, f, m, x)
 
 
 @inlined
@@ -461,7 +479,7 @@ def _imagine(rf, ri, ef, ei, gs, gf, pf, pi, xmax):
     ta = gf[GF_NEXT_EXPECT]
     r = gs[G_NEXT_DST]
     rf[RF_T, r] = ta
-    e = ri[RI_FIRST_OUT, r] if gs[G_NREC] < TOUCH_FROM else -1
+    e = ri[RI_FIRST_OUT, r] if _keeps_late(gs) else -1
     while e >= 0:  # r's outputs count again from ta on
         d = ei[EI_DST, e]
         rf[RF_LATE, d] = max(rf[RF_LATE, d], _late(rf, ef, pf, e, r))
@@ -537,10 +555,7 @@ def rebuild_late(rf, ri, ef, ei, gs, pf):
         if a < 0:
             continue  # a free slot
         b = ei[EI_DST, e]
-        if ri[RI_MOD, a] >= 0:
-            rf[RF_LATE, b] = math.inf
-        else:
-            rf[RF_LATE, b] = max(rf[RF_LATE, b], _late(rf, ef, pf, e, a))
+        rf[RF_LATE, b] = max(rf[RF_LATE, b], _input_late(rf, ri, ef, pf, e, a))
 
 
 TOUCH_FROM = 16_384
@@ -606,7 +621,7 @@ def _event(
     dropped = False
     start = cls_tab[CT_START, k] if k < cls_tab.shape[1] else 0
     count = cls_tab[CT_COUNT, k] if k < cls_tab.shape[1] else 0
-    keep_late = gs[G_NREC] < TOUCH_FROM
+    keep_late = _keeps_late(gs)
     if not keep_late:
         # the sum goes to scratch that _stimulate resets: it only keeps the loads
         xmax[0] = _touch(rf, ri, ef, ei, members, start, count)
@@ -632,11 +647,7 @@ def _event(
             # no input can reach r (``_late``): what _stimulate would find
             e_star = -1
             sensors = 1
-            rest = c_r * (n_ev - rf[RF_N, r])
-            if rest > _EXP_ONE:
-                alpha = alpha_idle
-            else:
-                alpha = _activity(pf, s, 1.0 - math.exp(-rest), 0.0, 0.0)
+            alpha = _charged_activity(pf, s, c_r * (n_ev - rf[RF_N, r]), 0.0, 0.0, alpha_idle)
         else:
             alpha, e_star, sensors, dropped_in = _stimulate(
                 rf, ri, ef, ei, gs, pf, r, s, xmax, True, alpha_idle
@@ -695,8 +706,7 @@ def _event(
             ef[EF_OMEGA, e] += g * (1.0 - ef[EF_OMEGA, e])
             ef[EF_LAM, e] -= s * a * pf[P_CLAMBDA] * ef[EF_LAM, e]
             if keep_late:
-                src = ei[EI_SRC, e]
-                late = math.inf if ri[RI_MOD, src] >= 0 else max(late, _late(rf, ef, pf, e, src))
+                late = max(late, _input_late(rf, ri, ef, pf, e, ei[EI_SRC, e]))
             e = ei[EI_NEXT_IN, e]
         if keep_late:
             rf[RF_LATE, a0] = late
