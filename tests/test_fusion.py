@@ -18,7 +18,7 @@ class Recorder:
 
     def feed_sample(self, t, x, pose=None):
         self.calls.append(("sample", t))
-        h = (Hypothesis(int(t), 0, 0.9, None, 1),)
+        h = (Hypothesis(int(t), 0, 0.9, None, 1, 0.9),)
         return Update(t, 0, 1.0, pose, h, 0.0, None, int(t) + 1, 0)
 
     def feed_remote(self, modality, hypotheses, t=None):

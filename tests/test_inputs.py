@@ -133,7 +133,7 @@ def test_hypotheses_of_an_update_feed_another_learner() -> None:
     a, b = Learner(modality="a"), Learner(modality="b")
     u = a.feed_event(1.0, 3, 1.0)
     b.feed_remote("a", u.hypotheses, t=u.t)
-    b.feed_remote("a", [Hypothesis(0, 1, 0.5, None, 1)], t=2.0)
+    b.feed_remote("a", [Hypothesis(0, 1, 0.5, None, 1, 0.5)], t=2.0)
     assert b.stats()["mirrors"] == 1
 
 

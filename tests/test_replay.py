@@ -24,7 +24,7 @@ KEYS = [
     "receptors",
     "edges",
 ]
-HYP_KEYS = ["id", "seq_id", "activity", "pose", "sensors"]
+HYP_KEYS = ["id", "seq_id", "activity", "confidence", "verified", "offset", "pose", "sensors"]
 
 pytestmark = pytest.mark.skipif(not SEATTLE.exists(), reason=f"shared data not found at {DATA}")
 

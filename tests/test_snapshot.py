@@ -189,17 +189,22 @@ def test_version_1_snapshot_is_read_and_continues_exactly() -> None:
     assert old.to_bytes() == fresh.to_bytes()
 
 
-def test_version_2_snapshot_of_an_earlier_build_is_read_and_rewritten_identically() -> None:
+def test_version_2_snapshot_of_an_earlier_build_is_read_and_continues_exactly() -> None:
     """tests/data/map-v2.msgpack was written by commit 6df07b6, before receptors
-    and edges became cache-line records in memory: the format did not change,
-    so this build reads it and writes the very same bytes."""
+    and edges became cache-line records in memory and before keyframes
+    (version 3): this build reads it, and the map is the one the same stream
+    builds now; rewritten, it is a version-3 snapshot of that map."""
     from pathlib import Path
 
     data = (Path(__file__).parent / "data" / "map-v2.msgpack").read_bytes()
+    assert msgpack.unpackb(data, raw=False)["version"] == 2
     old = Learner.from_bytes(data)
-    fresh = Learner(Params(), modality="v2test")
+    assert old.params == Params.model_validate(read_header(data)["params"])
+    fresh = Learner(old.params, modality="v2test")
     fresh.feed_events(*_v1_stream(400, 7))
-    assert old.to_bytes() == data == fresh.to_bytes()
+    assert old.to_bytes() == fresh.to_bytes()
+    assert msgpack.unpackb(old.to_bytes(), raw=False)["version"] == 3
+    assert old.to_json() == Learner.from_bytes(data).to_json()
     t, k, s, pose = _v1_stream(600, 8)
     t = t + 1000.0
     assert old.feed_events(t, k, s, pose) == fresh.feed_events(t, k, s, pose)

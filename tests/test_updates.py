@@ -18,7 +18,7 @@ def _stream(n: int, seed: int) -> tuple[np.ndarray, ...]:
 
 
 def test_update_is_a_value() -> None:
-    h = (Hypothesis(3, 1, 0.9, (1.0, 2.0, 0.5), 2),)
+    h = (Hypothesis(3, 1, 0.9, (1.0, 2.0, 0.5), 2, 0.9),)
     u = Update(1.5, 7, 0.8, None, h, 0.25, None, 10, 12)
     same = Update(t=1.5, cls=7, similarity=0.8, pose=None, hypotheses=h, continuity=0.25,
                   created=None, receptors=10, edges=12)  # fmt: skip

@@ -26,12 +26,14 @@ __all__ = ["event_json", "hypothesis_json", "register", "replay", "write_atomic"
 
 
 def hypothesis_json(h: Any) -> dict[str, Any]:
-    """One hypothesis (anything with ``id, seq_id, activity, pose, sensors``) as
-    in the events file."""
+    """One hypothesis (a :class:`~dtem.core.types.Hypothesis`) as in the events file."""
     return {
         "id": h.id,
         "seq_id": h.seq_id,
         "activity": h.activity,
+        "confidence": h.confidence,
+        "verified": h.verified,
+        "offset": None if h.offset is None else list(h.offset),
         "pose": None if h.pose is None else list(h.pose),
         "sensors": h.sensors,
     }

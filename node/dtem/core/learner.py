@@ -23,6 +23,7 @@ from .errors import InvalidRemoteError, InvalidSampleError, ParamsError
 from .inputs import MAX_CLASS, check_event, check_pose, check_remote, check_time
 from .params import Params
 from .preprocess import Preprocessor, check_sample
+from .recognition import Recognizer
 from .types import Hypothesis, Pose, Prediction, RemoteHypothesis, Update
 from .updates import Batch, new_hypothesis, prediction, predictions
 
@@ -49,6 +50,7 @@ class Learner:
         mp = self.params.modality(modality)
         self._pre = Preprocessor(mp.preprocess)
         self._clusterer = Clusterer(mp.clustering)
+        self._recognizer = None if mp.recognition is None else Recognizer(mp.recognition)
         self._g = g.GraphStore(self.params)
         self._remote_index: dict[str, int] = {}
         self._mirror_of: dict[tuple[int, int], int] = {}  # (mod, remote id) -> index
@@ -92,7 +94,57 @@ class Learner:
         ev = self._clusterer.step(y)
         if ev is None:
             return None
-        return self._run_one(tf, ev[0], ev[1], pose, y)
+        u = self._run_one(tf, ev[0], ev[1], pose, y)
+        if self._recognizer is None:
+            return u
+        return self._recognise(u, arr, y)
+
+    def _recognise(self, u: Update, ranges: np.ndarray, y: np.ndarray) -> Update:
+        """The event's list replaced by its verified revisit candidates (change 8)."""
+        rec = self._recognizer
+        assert rec is not None
+        wave = [(h.id, h.activity) for h in u.hypotheses]
+        cluster = self._cluster_members(y, u.cls, rec.p.cluster_members)
+        found = rec.step(u.t, ranges, wave, cluster, u.created)
+        sensors = {h.id: h.sensors for h in u.hypotheses}
+        st, at, rpose = self._g, self._local_at, self._rec_pose
+        hyps = []
+        for c in found[: self._m_pub]:
+            i = at[c.receptor]
+            hyps.append(
+                Hypothesis(
+                    c.receptor,
+                    int(st.ri[g.RI_SEQ, i]),
+                    c.activity,
+                    rpose[i],
+                    sensors.get(c.receptor, 1),
+                    c.confidence,
+                    c.verified,
+                    c.offset,
+                )
+            )
+        v = u.values()
+        return Update.of((*v[:4], tuple(hyps), *v[5:]))  # type: ignore[arg-type]
+
+    def _cluster_members(self, y: np.ndarray, k: int, want: int) -> list[int]:
+        """Local ids of up to ``want`` receptors of class ``k`` and then of the
+        nearest other classes with receptors, newest first within a class."""
+        if want <= 0:
+            return []
+        st, p = self._g, self.params
+        counts = st.cls_tab[g.CT_COUNT]
+        radius = self._clusterer.p.radius
+        near, _ = self._clusterer.nearest(y, k, p.nearby_radii * radius, counts, want)
+        out: list[int] = []
+        for c in [k, *near.tolist()]:
+            if c >= counts.shape[0]:
+                continue
+            start = int(st.cls_tab[g.CT_START, c])
+            for j in range(start + int(counts[c]) - 1, start - 1, -1):
+                out.append(int(st.ri[g.RI_ID, st.members[j]]))
+                if len(out) == want:
+                    return out
+        return out
 
     def feed_event(self, t: float, cls: int, similarity: float, pose: Pose | None = None) -> Update:
         """Feed one pre-computed event (a cluster transition)."""
@@ -131,7 +183,10 @@ class Learner:
         hyps = []
         for j in range(row[g.OI_NHYP]):
             p = rpose[row[hr + j]] if row[hpose + j] else None  # a lookup only if there is one
-            hyps.append(new_hypothesis((row[hid + j], row[hseq + j], frow[ha + j], p, row[hs + j])))
+            a = frow[ha + j]
+            hyps.append(
+                new_hypothesis((row[hid + j], row[hseq + j], a, p, row[hs + j], a, False, None))
+            )
         return Update.of(
             (
                 t,
@@ -358,6 +413,12 @@ class Learner:
             "events": int(gs[g.G_N]),
             "samples": self.samples,
         }
+
+    @property
+    def keyframe_count(self) -> int:
+        """Receptors that keep their scan (0 where the modality verifies nothing)."""
+        rec = self._recognizer
+        return 0 if rec is None or rec.keyframes is None else len(rec.keyframes)
 
     @property
     def remote_modalities(self) -> list[str]:

@@ -21,6 +21,7 @@ __all__ = [
     "ModalityParams",
     "Params",
     "PreprocessParams",
+    "RecognitionParams",
     "default_modalities",
 ]
 
@@ -62,11 +63,59 @@ class ClusteringParams(_Frozen):
     hysteresis: float = Field(0.1, ge=0.0, lt=1.0)
 
 
+class RecognitionParams(_Frozen):
+    """Keyframes and geometric verification of a range-scan modality
+    (docs/algorithm.md, change 8).
+
+    Each receptor created from a sample keeps its scan (ranges in float16, at
+    most ``max_keyframes``); after every event the candidates (the wave's
+    hypotheses, the receptors of the nearest clusters, an appearance index
+    over the keyframes, and the old receptors that follow the last confirmed
+    place) are aligned to the current scan by a 2D scan matcher. Beams are
+    evenly spaced from ``angle_min`` to ``angle_max`` (radians, first beam
+    first); a range of ``max_range`` or more is not matched (the shared logs
+    mark no return with the sensor's maximum, 50–82 m).
+    """
+
+    angle_min: float = Field(-1.5707963267948966, ge=-6.3, le=6.3)
+    angle_max: float = Field(1.5707963267948966, ge=-6.3, le=6.3)
+    max_range: float = Field(
+        30.0, gt=0.0, description="ranges at or beyond are not matched: no return, or too far (m)"
+    )
+    max_keyframes: int = Field(1_000_000, ge=0, description="memory budget, in scans")
+    min_age: float = Field(
+        60.0,
+        ge=0.0,
+        description="only receptors created this many seconds before the event are "
+        "revisit candidates: the robot's own recent trail is no recognition "
+        "(the revisit definition of the shared data README)",
+    )
+    appearance: int = Field(5, ge=0, le=256, description="candidates from the appearance index")
+    track: int = Field(5, ge=0, le=64, description="receptors followed after a confirmed place")
+    cluster_members: int = Field(
+        4, ge=0, le=256, description="candidates from the event's and the nearest clusters"
+    )
+    inlier: float = Field(0.1, gt=0.0, description="a matched point lies this close (m)")
+    spacing: float = Field(0.1, gt=0.0, description="the scan is thinned to this spacing (m)")
+    confirm: int = Field(
+        40, ge=1, description="inliers (≈ decimetres of matched structure) that confirm a place"
+    )
+
+    @model_validator(mode="after")
+    def _check(self) -> RecognitionParams:
+        if self.angle_max <= self.angle_min:
+            raise ValueError("angle_max must be above angle_min")
+        return self
+
+
 class ModalityParams(_Frozen):
     """Everything that is specific to one sensor modality."""
 
     preprocess: PreprocessParams = PreprocessParams()
     clustering: ClusteringParams = ClusteringParams()
+    recognition: RecognitionParams | None = Field(
+        None, description="keyframes and scan verification (range scans only); None: off"
+    )
 
 
 def default_modalities() -> dict[str, ModalityParams]:
@@ -82,20 +131,25 @@ def default_modalities() -> dict[str, ModalityParams]:
     # whole scan: 36 quantiles smoothed over 3 scans, radius 0.089, hysteresis
     # 0.2, measured with the nearby answers (docs/results.md); the halves keep
     # the settings they were measured with (radius 0.07·√(12/18))
+    half = 1.5707963267948966  # CARMEN FLASER beams span -90° … +90°
+    whole = RecognitionParams(angle_min=-half, angle_max=half)
     laser_clu = ClusteringParams(radius=0.089, eta_w=0.01, eta_n=0.001, hysteresis=0.2)
     half_clu = ClusteringParams(radius=0.057, eta_w=0.01, eta_n=0.001, hysteresis=0.1)
     return {
         "laser": ModalityParams(
             preprocess=PreprocessParams(kind="quantiles", bins=36, max_range=20.0, smooth=3),
             clustering=laser_clu,
+            recognition=whole,
         ),
-        "laser_left": ModalityParams(
+        "laser_left": ModalityParams(  # the second half of the beams
             preprocess=PreprocessParams(kind="quantiles", bins=12, max_range=20.0, smooth=2),
             clustering=half_clu,
+            recognition=RecognitionParams(angle_min=0.0, angle_max=half),
         ),
-        "laser_right": ModalityParams(
+        "laser_right": ModalityParams(  # the first half
             preprocess=PreprocessParams(kind="quantiles", bins=12, max_range=20.0, smooth=2),
             clustering=half_clu,
+            recognition=RecognitionParams(angle_min=-half, angle_max=0.0),
         ),
         "sonar": ModalityParams(
             preprocess=PreprocessParams(kind="quantiles", bins=12, max_range=5.0, smooth=1),

@@ -16,7 +16,13 @@ activity, stimulation, trigger time, creation pose x, y, θ) and ``ri`` (rows
 in the order of ``graph.SNAPSHOT_RI``), edges ``ef`` and ``ei`` (``graph``'s
 ``EF_*`` and ``EI_*`` order). Version 2 dropped the class
 linked list of version 1 (``RI_NEXT_CLS``, receptor row 9, and ``cls_tab``);
-version 1 snapshots are still read.
+version 1 snapshots are still read. Version 3 adds ``"recognition"`` to the
+body where the modality verifies (docs/algorithm.md, change 8): the
+keyframes' arrays (receptor ids, creation times, float16 ranges,
+descriptors), the receptors' creation times ``born`` and the places being
+followed ``track``; versions 1 and 2 load without keyframes (their
+parameters have no recognition, so the restored map verifies nothing, as
+when it was saved).
 
 Errors: :class:`~.errors.SnapshotVersionError` for another format or
 version, :class:`~.errors.CorruptSnapshotError` for truncated or damaged bytes.
@@ -34,6 +40,7 @@ from . import graph as g
 from .clustering import Clusterer
 from .errors import CorruptSnapshotError, SnapshotVersionError
 from .params import Params
+from .recognition import KeyframeStore
 
 if TYPE_CHECKING:
     from .learner import Learner
@@ -42,8 +49,8 @@ if TYPE_CHECKING:
 __all__ = ["FORMAT", "VERSION", "decode", "encode", "read_header"]
 
 FORMAT = "dtem.map"
-VERSION = 2
-READABLE = (1, 2)
+VERSION = 3
+READABLE = (1, 2, 3)
 _V1_RI_NEXT_CLS = 9
 
 
@@ -83,8 +90,19 @@ def encode(lrn: Learner) -> bytes:
         arrays["clu_" + name] = a
     window = lrn._pre.state()
     arrays["pre_window"] = np.array(window) if window else np.zeros((0, 0))
+    state: dict[str, Any] = {}
+    rec = lrn._recognizer
+    if rec is not None:
+        kf = rec.keyframes.arrays() if rec.keyframes is not None else None
+        state["recognition"] = {
+            "keyframes": None if kf is None else {k: _arr(v) for k, v in kf.items()},
+            "beams": None if rec.keyframes is None else rec.keyframes.beams,
+            "born": _arr(rec.born),
+            "track": list(rec.track),
+        }
     body = msgpack.packb(
         {
+            **state,
             "arrays": {k: _arr(v) for k, v in arrays.items()},
             "remote_index": lrn._remote_index,
             "sample_dim": lrn.sample_dim,
@@ -189,12 +207,39 @@ def decode(data: bytes) -> Learner:
         lrn.sample_dim = state["sample_dim"]
         lrn.last_time = state["last_time"]
         lrn.samples = int(state["samples"])
+        _restore_recognition(lrn, state.get("recognition"))
     except (KeyError, TypeError, ValueError, IndexError) as exc:
         if isinstance(exc, CorruptSnapshotError | SnapshotVersionError):
             raise
         raise CorruptSnapshotError(f"snapshot content is damaged: {exc}") from exc
     _index(lrn, poses)
     return lrn
+
+
+def _restore_recognition(lrn: Learner, saved: Any) -> None:
+    """Keyframes and tracking state of a version-3 body (absent before)."""
+    rec = lrn._recognizer
+    if saved is None or rec is None:
+        return  # an older map, or one whose modality verifies nothing
+    if not isinstance(saved, dict):
+        raise CorruptSnapshotError("snapshot recognition state is damaged")
+    born = _unarr(saved["born"], "born")
+    track = saved["track"]
+    nlocal = int(lrn._g.gs[g.G_NLOCAL])
+    if born.ndim != 1 or born.dtype != np.float64:
+        raise CorruptSnapshotError("snapshot receptor creation times are damaged")
+    if not isinstance(track, list) or not all(
+        isinstance(r, int) and 0 <= r < nlocal for r in track
+    ):
+        raise CorruptSnapshotError("snapshot tracked places are not receptors of the map")
+    rec.born, rec.track = born, list(track)
+    if saved["keyframes"] is not None:
+        kf = {k: _unarr(v, f"keyframes.{k}") for k, v in saved["keyframes"].items()}
+        if kf["receptor"].size and int(kf["receptor"].max()) >= nlocal:
+            raise CorruptSnapshotError("snapshot keyframes name receptors the map lacks")
+        rec.keyframes = KeyframeStore.from_arrays(
+            int(saved["beams"]), rec.p.max_keyframes, kf
+        )
 
 
 def _check_links(st: g.GraphStore, nrec: int, hwm: int) -> None:

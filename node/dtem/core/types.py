@@ -25,6 +25,15 @@ class Hypothesis(NamedTuple):
     """The pose at which the receptor was created, where known."""
     sensors: int
     """1 + the number of modalities whose cross edges contributed to it."""
+    confidence: float
+    """What to threshold: the activity where the modality verifies nothing,
+    else the verification combined with the activity (docs/algorithm.md,
+    change 8). Lists are sorted by it."""
+    verified: bool = False
+    """Whether the current scan was aligned to the receptor's keyframe."""
+    offset: Pose | None = None
+    """Where verified: the current scan's pose ``(dx, dy, dθ)`` in the frame
+    of the receptor's keyframe (metres, radians)."""
 
 
 class RemoteHypothesis(NamedTuple):

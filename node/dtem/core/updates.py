@@ -32,8 +32,8 @@ CHUNK = 64
 """Rows built together on the first read of any of them."""
 
 new_hypothesis = partial(tuple.__new__, Hypothesis)
-"""A Hypothesis of its field values in one tuple, without its ``__new__``'s
-argument handling."""
+"""A Hypothesis of all its field values in one tuple, without its ``__new__``'s
+argument handling (so the defaults must be given too)."""
 _NONE_IF_NEG = {-1: None}  # created receptor id, or None (``dict.get(c, c)``)
 
 
@@ -155,6 +155,9 @@ class Batch:
                         acts.tolist(),
                         _hypothesis_poses(self._rec_pose, field(g.H_ROW), field(g.H_HASPOSE)),
                         field(g.H_SENSORS).tolist(),
+                        acts.tolist(),  # confidence: the activity (no verification here)
+                        repeat(False, acts.size),
+                        repeat(None, acts.size),
                         strict=True,
                     ),
                 )

@@ -1,0 +1,291 @@
+"""A 2D scan matcher: point-to-line ICP from several heading guesses.
+
+Geometric verification of a place hypothesis (docs/algorithm.md, change 8):
+the current scan (the *query*) is aligned to the keyframe of a candidate
+receptor (the *target*), and the match is scored by the number of query
+points that lie on the target's structure after alignment. The query is
+thinned to about one point per ``spacing`` metres first, so the score is
+roughly *metres of matched structure*: a share of inliers would let a scan
+taken a metre from a wall fit anywhere (ALGORITHM §9).
+
+Nearest target points are found through a uniform grid over the target
+(cells of the gate's size, built per call in O(points)); each iteration
+solves the linearised point-to-line least squares (3×3) with the target's
+normals from neighbouring beams, and rejects pairs beyond a gate that
+shrinks from ``gate`` to ``inlier`` metres. All guesses run a few
+iterations; the best continues to convergence. Pure and deterministic.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .._jit import kernel
+
+__all__ = ["Match", "MatcherSettings", "match_scans", "scan_points", "thin_points"]
+
+F64 = NDArray[np.float64]
+
+
+class MatcherSettings(NamedTuple):
+    """How hard the matcher tries, and what counts as matched structure."""
+
+    headings: tuple[float, ...] = (0.0, -0.3, 0.3)
+    """Initial heading guesses (radians), each from zero translation."""
+    gate: float = 1.0
+    """Largest point-to-point distance (m) a pair may have in the first iteration."""
+    inlier: float = 0.1
+    """A query point within this distance (m) of the target after alignment is an inlier."""
+    coarse_iterations: int = 4
+    iterations: int = 20
+
+
+class Match(NamedTuple):
+    """One verification: the score and the query's pose in the target's frame."""
+
+    inliers: int
+    """Query points (thinned) within ``inlier`` of the target after alignment."""
+    points: int
+    """Query points (thinned) tried."""
+    dx: float
+    dy: float
+    dtheta: float
+
+
+def scan_points(
+    ranges: F64, angle_min: float, angle_max: float, max_range: float
+) -> F64:
+    """Beam endpoints ``(k, 2)`` (x forward, y left) of the valid ranges
+    (``0 < r < max_range``; a range at the maximum is no return)."""
+    n = ranges.shape[0]
+    angles = np.linspace(angle_min, angle_max, n) if n > 1 else np.array([angle_min])
+    ok = (ranges > 0.0) & (ranges < max_range) & np.isfinite(ranges)
+    r, a = ranges[ok], angles[ok]
+    return np.ascontiguousarray(np.stack((r * np.cos(a), r * np.sin(a)), axis=1))
+
+
+@kernel
+def thin_points(points: F64, spacing: float) -> F64:
+    """Keep a point when it is at least ``spacing`` from the last kept one
+    (points in beam order): about one point per ``spacing`` metres of structure."""
+    n = points.shape[0]
+    keep = np.zeros(n, dtype=np.bool_)
+    lx, ly = math.inf, math.inf
+    s2 = spacing * spacing
+    for i in range(n):
+        dx, dy = points[i, 0] - lx, points[i, 1] - ly
+        if dx * dx + dy * dy >= s2:
+            keep[i] = True
+            lx, ly = points[i, 0], points[i, 1]
+    return points[keep].copy()
+
+
+@kernel
+def _normals(points: F64, link: float) -> F64:
+    """Unit normals ``(m, 2)`` from each point's beam neighbours within
+    ``link`` metres; (0, 0) for an isolated point (it then pairs point-to-point)."""
+    m = points.shape[0]
+    out = np.zeros((m, 2))
+    l2 = link * link
+    for i in range(m):
+        a = i - 1 if i > 0 else i
+        b = i + 1 if i + 1 < m else i
+        ax, ay = points[a, 0], points[a, 1]
+        bx, by = points[b, 0], points[b, 1]
+        if (points[i, 0] - ax) ** 2 + (points[i, 1] - ay) ** 2 > l2:
+            ax, ay = points[i, 0], points[i, 1]
+        if (points[i, 0] - bx) ** 2 + (points[i, 1] - by) ** 2 > l2:
+            bx, by = points[i, 0], points[i, 1]
+        tx, ty = bx - ax, by - ay
+        norm = math.sqrt(tx * tx + ty * ty)
+        if norm > 1e-9:
+            out[i, 0], out[i, 1] = -ty / norm, tx / norm
+    return out
+
+
+@kernel
+def _grid(points: F64, cell: float) -> tuple[F64, NDArray[np.int64], NDArray[np.int64], int, int]:
+    """A uniform grid over ``points``: origin, the cell of each sorted point,
+    and the start of each cell's run in the sorted order."""
+    m = points.shape[0]
+    x0, y0 = points[:, 0].min() - cell, points[:, 1].min() - cell
+    nx = int((points[:, 0].max() - x0) / cell) + 2
+    ny = int((points[:, 1].max() - y0) / cell) + 2
+    ids = np.empty(m, dtype=np.int64)
+    for i in range(m):
+        ids[i] = int((points[i, 1] - y0) / cell) * nx + int((points[i, 0] - x0) / cell)
+    order = np.argsort(ids, kind="mergesort")
+    start = np.full(nx * ny + 1, m, dtype=np.int64)
+    for j in range(m - 1, -1, -1):
+        start[ids[order[j]]] = j
+    for c in range(nx * ny - 1, -1, -1):  # empty cells start where the next one does
+        if start[c] > start[c + 1]:
+            start[c] = start[c + 1]
+    origin = np.array([x0, y0])
+    return origin, order, start, nx, ny
+
+
+@kernel
+def _nearest(
+    px: float, py: float, points: F64, origin: F64, order: NDArray[np.int64],
+    start: NDArray[np.int64], nx: int, ny: int, cell: float, reach: float,
+) -> tuple[int, float]:  # fmt: skip
+    """The target point nearest to ``(px, py)`` within ``reach`` (≤ ``cell``):
+    ``(index, squared distance)``, index -1 if none."""
+    cx = int(math.floor((px - origin[0]) / cell))
+    cy = int(math.floor((py - origin[1]) / cell))
+    best, best_d = -1, reach * reach
+    for gy in range(max(cy - 1, 0), min(cy + 2, ny)):
+        for gx in range(max(cx - 1, 0), min(cx + 2, nx)):
+            c = gy * nx + gx
+            for j in range(start[c], start[c + 1]):
+                q = order[j]
+                dx, dy = points[q, 0] - px, points[q, 1] - py
+                d = dx * dx + dy * dy
+                if d < best_d:
+                    best, best_d = q, d
+    return best, best_d
+
+
+@kernel
+def _icp(
+    query: F64, target: F64, normals: F64, origin: F64, order: NDArray[np.int64],
+    start: NDArray[np.int64], nx: int, ny: int, cell: float,
+    x: float, y: float, th: float, gate: float, inlier: float, iterations: int,
+) -> tuple[float, float, float, int]:  # fmt: skip
+    """Point-to-line ICP from ``(x, y, th)``; returns the pose and its inliers."""
+    for it in range(iterations):
+        # the gate shrinks geometrically from `gate` to twice `inlier`
+        frac = it / max(iterations - 1, 1)
+        reach = gate * (2.0 * inlier / gate) ** min(1.0, 2.0 * frac)
+        c, s = math.cos(th), math.sin(th)
+        h00 = h01 = h02 = h11 = h12 = h22 = 0.0
+        g0 = g1 = g2 = 0.0
+        pairs = 0
+        for i in range(query.shape[0]):
+            qx = c * query[i, 0] - s * query[i, 1] + x
+            qy = s * query[i, 0] + c * query[i, 1] + y
+            j, d2 = _nearest(qx, qy, target, origin, order, start, nx, ny, cell, reach)
+            if j < 0:
+                continue
+            nxn, nyn = normals[j, 0], normals[j, 1]
+            ex, ey = qx - target[j, 0], qy - target[j, 1]
+            # Jacobian of a small rotation (about the target's origin) of the point
+            jx2, jy2 = -qy, qx
+            if nxn == 0.0 and nyn == 0.0:  # isolated target point: point-to-point
+                h00 += 1.0
+                h11 += 1.0
+                h02 += jx2
+                h12 += jy2
+                h22 += jx2 * jx2 + jy2 * jy2
+                g0 += ex
+                g1 += ey
+                g2 += jx2 * ex + jy2 * ey
+            else:
+                e = ex * nxn + ey * nyn
+                a0, a1, a2 = nxn, nyn, jx2 * nxn + jy2 * nyn
+                h00 += a0 * a0
+                h01 += a0 * a1
+                h02 += a0 * a2
+                h11 += a1 * a1
+                h12 += a1 * a2
+                h22 += a2 * a2
+                g0 += a0 * e
+                g1 += a1 * e
+                g2 += a2 * e
+            pairs += 1
+        if pairs < 3:
+            break
+        # solve H d = -g (3×3, symmetric) by Cramer's rule, damped a little
+        h00 += 1e-6
+        h11 += 1e-6
+        h22 += 1e-6
+        det = (
+            h00 * (h11 * h22 - h12 * h12)
+            - h01 * (h01 * h22 - h12 * h02)
+            + h02 * (h01 * h12 - h11 * h02)
+        )
+        if abs(det) < 1e-12:
+            break
+        b0, b1, b2 = -g0, -g1, -g2
+        d0 = (
+            b0 * (h11 * h22 - h12 * h12)
+            - h01 * (b1 * h22 - h12 * b2)
+            + h02 * (b1 * h12 - h11 * b2)
+        ) / det
+        d1 = (
+            h00 * (b1 * h22 - h12 * b2)
+            - b0 * (h01 * h22 - h12 * h02)
+            + h02 * (h01 * b2 - b1 * h02)
+        ) / det
+        d2 = (
+            h00 * (h11 * b2 - b1 * h12)
+            - h01 * (h01 * b2 - b1 * h02)
+            + b0 * (h01 * h12 - h11 * h02)
+        ) / det
+        # the update rotates about the origin of the target frame: compose it
+        cd, sd = math.cos(d2), math.sin(d2)
+        x, y = cd * x - sd * y + d0, sd * x + cd * y + d1
+        th = th + d2
+        if abs(d0) + abs(d1) < 1e-4 and abs(d2) < 1e-4 and frac >= 0.5:
+            break
+    c, s = math.cos(th), math.sin(th)
+    hits = 0
+    for i in range(query.shape[0]):
+        qx = c * query[i, 0] - s * query[i, 1] + x
+        qy = s * query[i, 0] + c * query[i, 1] + y
+        j, d2 = _nearest(qx, qy, target, origin, order, start, nx, ny, cell, inlier)
+        if j >= 0:
+            hits += 1
+    th = (th + math.pi) % (2.0 * math.pi) - math.pi
+    return x, y, th, hits
+
+
+@kernel
+def _match(
+    query: F64, target: F64, headings: F64, gate: float, inlier: float,
+    coarse: int, iterations: int,
+) -> tuple[int, float, float, float]:  # fmt: skip
+    normals = _normals(target, 4.0 * inlier + 0.2)
+    origin, order, start, nx, ny = _grid(target, gate)
+    best_h, best_x, best_y, best_t = -1, 0.0, 0.0, 0.0
+    for g in range(headings.shape[0]):
+        x, y, th, hits = _icp(
+            query, target, normals, origin, order, start, nx, ny, gate,
+            0.0, 0.0, headings[g], gate, inlier, coarse,
+        )  # fmt: skip
+        if hits > best_h:
+            best_h, best_x, best_y, best_t = hits, x, y, th
+    x, y, th, hits = _icp(
+        query, target, normals, origin, order, start, nx, ny, gate,
+        best_x, best_y, best_t, 0.5 * gate, inlier, iterations,
+    )  # fmt: skip
+    if hits < best_h:  # refinement may only help
+        return best_h, best_x, best_y, best_t
+    return hits, x, y, th
+
+
+def match_scans(query: F64, target: F64, settings: MatcherSettings = MatcherSettings()) -> Match:
+    """Align ``query`` points ``(n, 2)`` (thinned) to ``target`` points ``(m, 2)``.
+
+    Returns the inliers and the pose ``(dx, dy, dθ)`` of the query's frame in
+    the target's frame: a target point ``p`` is seen by the query at
+    ``R(dθ)ᵀ (p - (dx, dy))``. With fewer than 3 points on either side
+    nothing is matched (0 inliers, zero offset).
+    """
+    q = np.ascontiguousarray(query, dtype=np.float64)
+    t = np.ascontiguousarray(target, dtype=np.float64)
+    if q.ndim != 2 or q.shape[1] != 2 or t.ndim != 2 or t.shape[1] != 2:
+        raise ValueError("query and target must be point arrays of shape (n, 2)")
+    if q.shape[0] < 3 or t.shape[0] < 3:
+        return Match(0, int(q.shape[0]), 0.0, 0.0, 0.0)
+    s = settings
+    hits, x, y, th = _match(
+        q, t, np.asarray(s.headings, dtype=np.float64), s.gate, s.inlier,
+        s.coarse_iterations, s.iterations,
+    )  # fmt: skip
+    return Match(int(hits), int(q.shape[0]), float(x), float(y), float(th))

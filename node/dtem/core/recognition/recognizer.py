@@ -1,0 +1,168 @@
+"""Recognition you can act on: candidates, verification, confidence.
+
+After each event of a range-scan modality, :class:`Recognizer` gathers
+revisit candidates from four sources, aligns the current scan to each
+candidate's keyframe with the scan matcher, and ranks them by a confidence
+that combines the match and the sequence activity (docs/algorithm.md,
+change 8):
+
+- **wave**: the event's hypotheses (the thesis' activity waves);
+- **cluster**: receptors of the event's own and the nearest clusters;
+- **appearance**: the keyframes nearest in appearance (:mod:`.keyframes`);
+- **track**: the receptors created just after the places confirmed at the
+  previous event (receptor ids are in creation order, so these are the old
+  visit's next places: the robot following a route it drove before).
+
+Only receptors created at least ``min_age`` before the event are candidates:
+the robot's own recent trail is no earlier visit. Pure: the result is a
+function of the calls, in order.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..params import RecognitionParams
+from .keyframes import KeyframeStore, descriptor
+from .matcher import MatcherSettings, match_scans, scan_points, thin_points
+
+__all__ = ["SOURCES", "Candidate", "Recognizer", "confidence"]
+
+F64 = NDArray[np.float64]
+
+SOURCES = ("wave", "cluster", "appearance", "track")
+_TRACK_KEPT = 2  # confirmed places followed at the next event
+
+
+class Candidate(NamedTuple):
+    """One verified (or unverifiable) revisit candidate."""
+
+    receptor: int
+    """Local receptor id."""
+    activity: float
+    """Its activity in the event's wave (0 where it is not in the wave)."""
+    confidence: float
+    verified: bool
+    inliers: int
+    offset: tuple[float, float, float] | None
+    """The current scan's pose ``(dx, dy, dθ)`` in the keyframe's frame."""
+    sources: tuple[str, ...]
+
+
+UNVERIFIED = 0.25
+"""An unverifiable hypothesis (no keyframe) is as sure as a quarter of its activity."""
+
+
+def confidence(inliers: int | None, activity: float, confirm: int) -> float:
+    """How sure an answer is, in ``[0, 1)``.
+
+    Verified: ``v = i / (i + confirm)`` is 0.5 at ``confirm`` inliers; the
+    sequence activity ``a`` of the wave closes part of the rest:
+    ``v + (1 - v)·v·a/2``. The match decides the order; a wave that agrees
+    with it raises it, activity without a match (``v = 0``) adds nothing.
+    Unverified (``inliers`` None): ``UNVERIFIED · a``.
+    """
+    if inliers is None:
+        return UNVERIFIED * activity
+    v = inliers / (inliers + confirm)
+    return v + (1.0 - v) * v * activity * 0.5
+
+
+class Recognizer:
+    """Keyframes and verification of one modality (see the module docstring)."""
+
+    def __init__(self, params: RecognitionParams) -> None:
+        self.p = params
+        self.settings = MatcherSettings(inlier=params.inlier)
+        self.keyframes: KeyframeStore | None = None  # made by the first keyframe
+        self.born = np.zeros(0)  # creation time by local receptor id (NaN: unknown)
+        self.track: list[int] = []  # receptors confirmed at the last event
+        self.hits = dict.fromkeys(SOURCES, 0)  # candidates per source, for stats
+
+    def step(
+        self,
+        t: float,
+        ranges: F64,
+        wave: Sequence[tuple[int, float]],
+        cluster: Sequence[int],
+        created: int | None,
+    ) -> list[Candidate]:
+        """One event: verify its candidates against its scan ``ranges``
+        ``(beams,)`` and keep the keyframe of the receptor it ``created``.
+
+        ``wave`` holds the event's hypotheses as ``(receptor id, activity)``,
+        ``cluster`` the receptors of its nearest clusters. Returns the
+        candidates, best first; a wave hypothesis without a keyframe comes
+        back unverified.
+        """
+        p = self.p
+        points = scan_points(ranges, p.angle_min, p.angle_max, p.max_range)
+        desc = descriptor(points)
+        found = self.candidates(t, desc, [r for r, _ in wave], cluster)
+        out = self._verify(thin_points(points, p.spacing), dict(wave), found)
+        self.track = [c.receptor for c in out if c.inliers >= p.confirm][:_TRACK_KEPT]
+        if created is not None:
+            if created >= self.born.size:
+                grown = np.full(max(64, 2 * created + 2), np.nan)
+                grown[: self.born.size] = self.born
+                self.born = grown
+            self.born[created] = t
+            if self.keyframes is None:
+                self.keyframes = KeyframeStore(ranges.shape[0], p.max_keyframes)
+            self.keyframes.add(created, t, ranges, desc)
+        return out
+
+    def candidates(
+        self, t: float, desc: NDArray[np.float32], wave: Sequence[int], cluster: Sequence[int]
+    ) -> dict[int, list[str]]:
+        """Revisit candidates by receptor id, with the sources that proposed
+        them, in the order first proposed (wave, cluster, appearance, track)."""
+        kf, p, born = self.keyframes, self.p, self.born
+        out: dict[int, list[str]] = {}
+        before = t - p.min_age
+
+        def offer(r: int, source: str) -> None:
+            # unknown age (made by feed_event, or restored from an older map): old
+            if r < 0 or (r < born.size and born[r] >= before):
+                return
+            if source == "wave" or (kf is not None and kf.row_of(r) is not None):
+                out.setdefault(r, []).append(source)
+
+        for r in wave:
+            offer(r, "wave")
+        for r in cluster:
+            offer(r, "cluster")
+        if kf is not None:
+            for row in kf.similar(desc, before, p.appearance).tolist():
+                offer(int(kf.receptor[row]), "appearance")
+        for r in self.track:
+            for nxt in range(r - 1, r + p.track + 1):
+                offer(nxt, "track")
+        return out
+
+    def _verify(
+        self, query: F64, active: dict[int, float], found: dict[int, list[str]]
+    ) -> list[Candidate]:
+        p, kf = self.p, self.keyframes
+        out: list[Candidate] = []
+        for r, sources in found.items():
+            for s in sources:
+                self.hits[s] += 1
+            a = active.get(r, 0.0)
+            row = kf.row_of(r) if kf is not None else None
+            if row is None or kf is None:
+                c = confidence(None, a, p.confirm)
+                out.append(Candidate(r, a, c, False, 0, None, tuple(sources)))
+                continue
+            target = kf.points(row, p.angle_min, p.angle_max, p.max_range)
+            m = match_scans(query, target, self.settings)
+            c = confidence(m.inliers, a, p.confirm)
+            out.append(
+                Candidate(r, a, c, True, m.inliers, (m.dx, m.dy, m.dtheta), tuple(sources))
+            )
+        out.sort(key=lambda c: (-c.confidence, c.receptor))
+        return out
