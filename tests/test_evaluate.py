@@ -128,6 +128,28 @@ def test_revisits_need_an_older_scan_within_3m_and_45deg() -> None:
 # -- dtem's events on the synthetic loop ---------------------------------------------
 
 
+def test_every_scan_is_answered_by_the_newest_event_at_or_before_it() -> None:
+    """Lap 2 has events at phases 0, 2, 4, …: the odd scans between take the
+    answer of the event one scan before, and scans before any event stay
+    unanswered; the confidence, where given, is what is scored."""
+    scans = loop_scans(2)
+    events = [event(float(k), k + 1) for k in range(100)]
+    for p in range(0, 100, 2):
+        e = event(float(LAP + p), 100, p, activity=0.2)
+        hyp = e.hypotheses[0]._replace(confidence=0.1 + p / 1000)
+        events.append(e._replace(hypotheses=(hyp,)))
+    s = ev.score_events(scans, events, every_scan=True)
+    # 240 queries, revisits: lap 2's 120 scans and lap 1's last 5 (near its start)
+    assert (s.queries, s.revisits) == (240, 125)
+    # answered: lap 2's 120 scans, none of lap 1 (its events have no hypotheses);
+    # right: phases 0..99 (receptor p or p - 1) and 100..103, still within 3 m of
+    # receptor 98, which answers the rest of the lap
+    assert (s.answered, s.correct) == (120, 104)
+    assert s.thresholds.max() == pytest.approx(0.1 + 98 / 1000)  # the confidence
+    by_event = ev.score_events(scans, events)
+    assert (by_event.queries, by_event.answered) == (150, 50)
+
+
 def test_receptor_creation_from_counts() -> None:
     events = [event(0, 0), event(1, 1), event(2, 1), event(3, 3), event(4, 2), event(5, 4)]
     # running max 0 1 1 3 3 4: id 0 at event 1, ids 1 and 2 at event 3, id 3 at event 5
@@ -418,7 +440,8 @@ def test_cli_table_and_json(tmp_path: Path, capsys: pytest.CaptureFixture[str]) 
     assert run_cli(["eval", str(log), "--events", str(events)]) == 0
     table = capsys.readouterr().out
     assert "AUC-PR" in table and "dtem[laser]" in table and "sequence-10" in table
-    assert run_cli(["eval", str(log), "--events", str(events), "--json", "--all-scans"]) == 0
+    cli = ["eval", str(log), "--events", str(events), "--json", "--queries", "events"]
+    assert run_cli([*cli, "--all-scans"]) == 0
     report = json.loads(capsys.readouterr().out)
     rows = {r["name"]: r for r in report["results"]}
     assert rows["dtem[laser]"]["auc_pr"] == 1.0

@@ -125,7 +125,7 @@ from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from functools import cache
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any, Literal, NamedTuple
 
 import numpy as np
 
@@ -203,6 +203,13 @@ class EventHypothesis(NamedTuple):
     activity: float
     pose: Pose | None
     sensors: int
+    confidence: float = math.nan
+    """What the answer is scored by; NaN in files from before it (then the activity)."""
+    verified: bool = False
+
+    @property
+    def score(self) -> float:
+        return self.activity if math.isnan(self.confidence) else self.confidence
 
 
 class Event(NamedTuple):
@@ -562,6 +569,8 @@ def _parse_event(obj: Any, line: int, where: str) -> Event:
                 activity=_number(h, "activity", at),
                 pose=_pose(h.get("pose"), at),
                 sensors=_integer(h, "sensors", at, default=1),
+                confidence=_number(h, "confidence", at, required=False),
+                verified=h.get("verified") is True,
             )
         )
     receptors = _integer(obj, "receptors", where)
@@ -666,6 +675,7 @@ def score_events(
     *,
     truth: GroundTruth | None = None,
     name: str = "dtem",
+    every_scan: bool = False,
 ) -> Scores:
     """Score one modality's events against the log they were computed from.
 
@@ -677,6 +687,10 @@ def score_events(
         The events of one modality, in time order.
     truth
         The log's ground truth, if already computed (:func:`ground_truth`).
+    every_scan
+        Query every scan of the log, each answered by the newest event at or
+        before it (scans before the first event stay unanswered), instead of
+        one query per event.
 
     Raises
     ------
@@ -690,10 +704,11 @@ def score_events(
     truth = truth or ground_truth(scans)
     q = event_scan_indices(truth.t, events)
     created = receptor_creation(events)
-    score = np.full(len(events), np.nan)
-    answer_scan = np.zeros(len(events), dtype=np.int64)
-    answer_pose = np.zeros((len(events), 3))
-    too_recent = 0
+    # each event's answer: score, the scan of its receptor's creating event, its pose
+    e_score = np.full(len(events), np.nan)
+    e_scan = np.zeros(len(events), dtype=np.int64)
+    e_pose = np.zeros((len(events), 3))
+    e_born = np.full(len(events), np.inf)  # time of the answer's creating event
     for k, event in enumerate(events):
         if not event.hypotheses:
             continue
@@ -704,18 +719,24 @@ def score_events(
                 f"receptor no event created (at most {created.shape[0]} receptors)"
             )
         c = int(created[top.id])
-        if not event.t - events[c].t > MIN_AGE:
-            too_recent += 1
-            continue
-        score[k] = top.activity
-        answer_scan[k] = q[c]
+        e_score[k], e_scan[k], e_born[k] = top.score, q[c], events[c].t
         if truth.poses is not None:
-            answer_pose[k] = top.pose if top.pose is not None else truth.poses[q[c]]
-    if truth.poses is not None:
-        correct = truth.at_pose(q, answer_pose)
+            e_pose[k] = top.pose if top.pose is not None else truth.poses[q[c]]
+    if every_scan:
+        query = np.arange(truth.size, dtype=np.int64)
+        # the newest event at or before each scan (by scan index: an event's scan)
+        which = np.searchsorted(q, query, side="right") - 1
     else:
-        correct = truth.same_place(q, answer_scan)
-    return precision_recall(name, score, correct, truth.is_revisit(q), too_recent)
+        query, which = q, np.arange(len(events))
+    has = which >= 0
+    w = np.maximum(which, 0)
+    recent = has & ~np.isnan(e_score[w]) & ~(truth.t[query] - e_born[w] > MIN_AGE)
+    score = np.where(has & ~recent, e_score[w], np.nan)
+    if truth.poses is not None:
+        correct = truth.at_pose(query, e_pose[w])
+    else:
+        correct = truth.same_place(query, e_scan[w])
+    return precision_recall(name, score, correct, truth.is_revisit(query), int(recent.sum()))
 
 
 # -- baselines ---------------------------------------------------------------------
@@ -951,6 +972,7 @@ class Report:
     log: str
     scans: int
     events: int
+    queries: str
     all_scans: bool
     results: tuple[Scores, ...]
     lap_starts: tuple[int, ...] | None = None
@@ -960,6 +982,7 @@ class Report:
             "log": self.log,
             "scans": self.scans,
             "events": self.events,
+            "queries": self.queries,
             "all_scans": self.all_scans,
             "lap_starts": list(self.lap_starts) if self.lap_starts is not None else None,
             "results": [r.summary() for r in self.results],
@@ -970,13 +993,19 @@ def evaluate(
     log: str | os.PathLike[str],
     events_path: str | os.PathLike[str],
     *,
+    queries: Literal["scans", "events"] = "scans",
     all_scans: bool = False,
 ) -> Report:
-    """Score the events file against the log and run both baselines.
+    """Score the events file against the log and run the baselines.
 
-    The baselines' queries are the scans at the events' times (the union over
-    modalities), or every scan of the log with ``all_scans``.
+    ``queries="scans"`` (the default): every scan of the log is a query, for
+    dtem answered by the newest event at or before it, for the baselines by
+    themselves. ``"events"``: one query per event; the baselines' queries are
+    then the scans at the events' times (the union over modalities), or every
+    scan of the log with ``all_scans``.
     """
+    every = queries == "scans"
+    all_scans = all_scans or every
     events = read_events(events_path)
     scans = load_scans(log)
     truth = ground_truth(scans)
@@ -985,7 +1014,9 @@ def evaluate(
     for e in events:
         by_modality.setdefault(e.modality, []).append(e)
     for modality, group in sorted(by_modality.items()):
-        results.append(score_events(scans, group, truth=truth, name=f"dtem[{modality}]"))
+        results.append(
+            score_events(scans, group, truth=truth, name=f"dtem[{modality}]", every_scan=every)
+        )
     query = None if all_scans else np.unique(event_scan_indices(truth.t, events))
     results.extend(baseline_scores(scans, query, truth=truth).values())
     starts = None if truth.lap_starts is None else tuple(int(s) for s in truth.lap_starts)
@@ -993,6 +1024,7 @@ def evaluate(
         log=str(log),
         scans=len(scans),
         events=len(events),
+        queries=queries,
         all_scans=all_scans,
         results=tuple(results),
         lap_starts=starts,
@@ -1019,12 +1051,14 @@ def _table(report: Report) -> Iterable[str]:
     for r in report.results:
         if r.too_recent:
             yield f"{r.name}: {r.too_recent} answer(s) not counted, receptor 60 s old or younger"
-    if report.all_scans:
+    if report.queries == "scans":
+        yield "(every scan a query; dtem answers with its newest event at or before it)"
+    elif report.all_scans:
         yield "(baselines queried on all scans; dtem on its events)"
 
 
 def _run(args: argparse.Namespace) -> int:
-    report = evaluate(args.log, args.events, all_scans=args.all_scans)
+    report = evaluate(args.log, args.events, queries=args.queries, all_scans=args.all_scans)
     if args.json:
         print(json.dumps(report.to_json(), indent=2))
     else:
@@ -1046,8 +1080,15 @@ def register(subparsers: Any) -> None:
     parser.add_argument("--events", required=True, help="JSONL file, one event a line")
     parser.add_argument("--json", action="store_true", help="print a JSON object")
     parser.add_argument(
+        "--queries",
+        choices=("scans", "events"),
+        default="scans",
+        help="scans (default): every scan is a query, dtem answering with its newest "
+        "event at or before it; events: one query per event",
+    )
+    parser.add_argument(
         "--all-scans",
         action="store_true",
-        help="query the baselines with every scan of the log, not only the events' scans",
+        help="with --queries events: query the baselines with every scan of the log",
     )
     parser.set_defaults(func=_run)
