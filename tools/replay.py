@@ -5,7 +5,9 @@ In process, the log's scans are split into modalities (default: the whole
 scan as one modality, ``laser``; a sonar CSV is ``sonar``), fed with the fused
 semantics of :func:`dtem.core.fusion.run_fused`, and each event is written as
 one JSON line (``--out``) in the format ``dtem eval`` reads. ``--snapshot``
-writes the learned map(s) atomically.
+writes the learned map(s) atomically; ``--map`` continues a saved map, the
+log's times shifted to start more than max_delay after the map's clock
+(``--time-offset``, default auto), so a log replayed again is a new run.
 """
 
 from __future__ import annotations
@@ -20,9 +22,20 @@ from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import IO, Any
 
+from dtem.core.errors import DtemError
 from dtem.core.types import Update
 
-__all__ = ["event_json", "hypothesis_json", "register", "replay", "write_atomic"]
+__all__ = [
+    "MapClockError",
+    "event_json",
+    "first_time",
+    "hypothesis_json",
+    "load_maps",
+    "map_offset",
+    "register",
+    "replay",
+    "write_atomic",
+]
 
 
 def hypothesis_json(h: Any) -> dict[str, Any]:
@@ -87,26 +100,91 @@ def replay(
     *,
     modalities: Sequence[str] | None = None,
     params: Any = None,
+    learners: dict[str, Any] | None = None,
+    time_offset: float = 0.0,
     start: int = 0,
     limit: int | None = None,
     progress: bool = False,
 ) -> tuple[dict[str, Any], dict[str, list[Update]]]:
     """Run ``log`` through one learner per modality, fused; return the learners
-    and their updates (each modality's, in time order)."""
+    and their updates (each modality's, in time order). ``learners`` (modality
+    -> learner) continues those maps instead of new ones; ``time_offset`` is
+    added to every time (see :func:`map_offset`)."""
     from dtem.tools.logs import count_scans
-    from dtem.tools.publish import log_steps
+    from dtem.tools.publish import _shifted, log_steps
 
     from dtem.core import Learner, Params
     from dtem.core.fusion import run_fused
 
     mods = list(modalities) if modalities else default_modalities(log)
     p = params or Params()
-    learners = {m.partition("=")[0]: Learner(p, modality=m.partition("=")[0]) for m in mods}
-    steps: Iterable[Any] = log_steps(log, mods, start=start, limit=limit)
+    lrns = {
+        name: (learners or {}).get(name) or Learner(p, modality=name)
+        for name in (m.partition("=")[0] for m in mods)
+    }
+    steps: Iterable[Any] = _shifted(log_steps(log, mods, start=start, limit=limit), time_offset)
     if progress:
         total = max(0, count_scans(log) - start)
         steps = _progress(steps, total if limit is None else min(total, limit), Path(log).name)
-    return learners, run_fused(learners, steps)
+    return lrns, run_fused(lrns, steps)
+
+
+class MapClockError(DtemError):
+    """A log would go back in time on the map it continues."""
+
+
+def first_time(log: str | Path, start: int = 0) -> float | None:
+    """The time of scan ``start`` of ``log`` (None if it has none)."""
+    from dtem.tools.publish import log_steps
+
+    steps = log_steps(log, ["laser"], start=start, limit=1)
+    try:
+        first = next(steps, None)
+    finally:
+        steps.close()
+    return None if first is None else first[0]
+
+
+def map_offset(
+    learners: dict[str, Any], first_t: float | None, time_offset: float | None
+) -> tuple[float, float | None]:
+    """``(offset, clock)`` for a log starting at ``first_t`` fed to ``learners``:
+    ``time_offset``, or with None the one that continues their clock (their latest
+    input) more than their ``max_delay`` later. Raises :class:`MapClockError` if
+    the log would then start before the clock."""
+    from dtem.tools.publish import continue_offset
+
+    clocks = [lrn.last_time for lrn in learners.values() if lrn.last_time is not None]
+    clock = max(clocks) if clocks else None
+    if time_offset is None:
+        delay = max((lrn.params.max_delay for lrn in learners.values()), default=0.0)
+        return continue_offset(first_t, clock, delay), clock
+    if clock is not None and first_t is not None and first_t + time_offset < clock:
+        raise MapClockError(
+            f"the log starts at {first_t + time_offset:.1f} s with --time-offset "
+            f"{time_offset:g}, before the map's clock at {clock:.1f} s: time would go "
+            "backwards; use --time-offset auto"
+        )
+    return time_offset, clock
+
+
+def load_maps(base: str, modalities: Sequence[str]) -> dict[str, Any]:
+    """The saved maps ``--map`` names, one per modality."""
+    from dtem.core import Learner
+
+    names = [m.partition("=")[0] for m in modalities]
+    out = {}
+    for m in names:
+        path = _snapshot_path(base, m, len(names) > 1)
+        try:
+            data = path.read_bytes()
+        except OSError as exc:
+            raise MapClockError(f"--map {path}: {exc.strerror}") from None
+        lrn = Learner.from_bytes(data)
+        if lrn.modality != m:
+            raise MapClockError(f"--map {path}: a map of {lrn.modality!r}, not {m!r}")
+        out[m] = lrn
+    return out
 
 
 def register(sub: Any) -> None:
@@ -123,9 +201,27 @@ def register(sub: Any) -> None:
         metavar="FILE",
         help="write the map (with several modalities: FILE with the modality before its suffix)",
     )
+    p.add_argument(
+        "--map",
+        metavar="FILE",
+        help="continue this saved map (as --snapshot writes it; with several modalities "
+        "FILE with the modality before its suffix) instead of starting a new one",
+    )
     p.add_argument("--params", metavar="FILE", help="learner parameters (JSON); see Params")
+    p.add_argument("--start", type=int, default=0, metavar="N", help="first scan (default 0)")
+    p.add_argument("--limit", type=int, metavar="N", help="scans to replay (default all)")
+    from dtem.tools.publish import add_publish_args, time_offset_arg
+
+    p.add_argument(
+        "--time-offset",
+        type=time_offset_arg,
+        default=None,
+        metavar="auto|0|S",
+        help="seconds added to the log's times; auto (default) starts the log more than "
+        "max_delay after the map's clock (the nodes' with --publish, --map's in process), "
+        "0 keeps the log's times",
+    )
     p.add_argument("--publish", action="store_true", help="publish the log to a mesh instead")
-    from dtem.tools.publish import add_publish_args
 
     add_publish_args(p)
     # in process the default split depends on the log; --publish keeps its own
@@ -139,20 +235,32 @@ def _snapshot_path(base: str, modality: str, several: bool) -> Path:
 
 def run(args: argparse.Namespace) -> int:
     if args.publish:
-        from dtem.tools.publish import DEFAULT_MODALITIES, run_publish
+        from dtem.tools.publish import run_publish
 
-        args.modalities = args.modalities or ",".join(DEFAULT_MODALITIES)
         # mypy cannot follow the editable dtem.tools mapping: the import is Any to it
         return int(run_publish(args))
     from dtem.core import Params
 
     params = Params.from_file(args.params) if args.params else None
     mods = [m for m in args.modalities.split(",") if m] if args.modalities else None
+    maps: dict[str, Any] = {}
+    offset = 0.0 if args.time_offset is None else args.time_offset
+    if args.map:
+        if params is not None:
+            raise MapClockError("--map keeps the map's own parameters: drop --params")
+        mods = mods or default_modalities(args.log)
+        maps = load_maps(args.map, mods)
+        offset, clock = map_offset(maps, first_time(args.log, args.start), args.time_offset)
+        if clock is not None:
+            how = "--time-offset" if args.time_offset is not None else "continuing the map"
+            print(f"time offset {offset:+.1f} s ({how}; its clock is at {clock:.1f} s)")
     t0 = time.perf_counter()
     learners, updates = replay(
         args.log,
         modalities=mods,
         params=params,
+        learners=maps,
+        time_offset=offset,
         start=args.start,
         limit=args.limit,
         progress=True,
@@ -173,9 +281,14 @@ def run(args: argparse.Namespace) -> int:
             write_atomic(_snapshot_path(args.snapshot, m, len(learners) > 1), lrn.to_bytes())
     for m, lrn in learners.items():
         st = lrn.stats()
+        us = updates[m]
+        again = sum(u.created is None for u in us)
+        cont = sum(u.continuity for u in us) / len(us) if us else 0.0
         print(
             f"{m}: {st['samples']} samples, {st['events']} events, {st['clusters']} clusters, "
-            f"{st['receptors']} receptors, {st['edges']} edges, {st['cross_edges']} cross edges"
+            f"{st['receptors']} receptors, {st['edges']} edges, {st['cross_edges']} cross edges; "
+            f"this run: {len(us)} events, {again} without a new receptor, "
+            f"mean continuity {cont:.3f}"
         )
     print(f"wall time {wall:.1f} s" + (f"; events in {args.out}" if args.out else ""))
     return 0

@@ -475,6 +475,10 @@ class Status(Message):
     labels: dict[str, int] = Field(
         default_factory=dict, description="landmark label -> class (a landmark node)"
     )
+    max_delay: float | None = Field(
+        default=None,
+        description="the learner's max_delay (s): a pause longer than this starts a new run",
+    )
 
 
 class MapSummary(Message):

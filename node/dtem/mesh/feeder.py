@@ -17,7 +17,8 @@ A :class:`Feeder` publishes ``(t, {modality: sample}, pose)`` steps to
   whenever the feeder is about to wait.
 
 ``rate`` paces the steps at that multiple of the stream's own time (``None``:
-as fast as the mesh takes them).
+as fast as the mesh takes them). :meth:`Feeder.statuses` reads the fed nodes'
+status (their clock, what they accepted and rejected), before and after a feed.
 """
 
 from __future__ import annotations
@@ -139,6 +140,23 @@ class Feeder:
             seq = self.progress[m].seq
             self._seq[m] = 0 if seq is None else seq + 1
         log.info("mesh %s ready: %s", self.mesh, {m: self.progress[m].zid for m in mods})
+
+    def statuses(self, timeout: float = 5.0) -> list[w.Status]:
+        """The status of every node of the fed modalities (``dtem/<m>/<mod>/status``),
+        in modality order; a node that does not answer in ``timeout`` is missing.
+        Asked after :meth:`drain`, it counts every sample fed: a node answers
+        status from its learner thread, after the inputs queued before."""
+        self.flush()
+        out: list[w.Status] = []
+        for m in self.modalities:
+            for r in self.tp.get(keys.status(self.mesh, m), timeout=timeout):
+                if not r.ok:
+                    continue
+                try:
+                    out.append(w.decode(r.payload, (w.Status,), max_size=None))
+                except InputError as exc:
+                    log.warning("bad status on %s: %s", r.key, exc)
+        return out
 
     def _done(self, m: str, seq: int) -> bool:
         p = self.progress.get(m)

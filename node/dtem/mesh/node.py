@@ -760,6 +760,7 @@ class MapperNode:
             continuity=None if last is None else last.continuity,
             top=[] if last is None else list(last.hypotheses),
             labels=dict(self.labels),
+            max_delay=float(self.learner.params.max_delay),
         )
 
     def _answer(self, q: IncomingQuery, fn: Callable[[IncomingQuery], None]) -> None:
