@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -63,3 +64,39 @@ def test_bad_input_gives_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[
     assert main(["replay", str(SEATTLE), "--params", str(bad)]) == 2
     err = capsys.readouterr().err.strip()
     assert "sigma_0" in err and "\n" not in err
+
+
+def test_map_continues_a_saved_map_after_its_clock(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    m1, m2 = tmp_path / "m1.dtem", tmp_path / "m2.dtem"
+    assert main(["replay", str(SEATTLE), "--limit", "120", "--snapshot", str(m1)]) == 0
+    first = Learner.from_bytes(m1.read_bytes())
+    clock = first.last_time
+    assert clock is not None
+    capsys.readouterr()
+    args = ["replay", str(SEATTLE), "--limit", "120", "--map", str(m1)]
+    assert main([*args, "--snapshot", str(m2)]) == 0
+    out = capsys.readouterr().out
+    how = r"continuing the map; its clock is at ([0-9.]+) s"
+    m = re.search(r"time offset \+([0-9.]+) s \(" + how + r"\)", out)
+    assert m, out
+    assert float(m.group(2)) == pytest.approx(clock, abs=0.05)
+    again = Learner.from_bytes(m2.read_bytes())
+    assert again.stats()["samples"] == 240
+    # the second run starts more than max_delay after the first one ended
+    from dtem.tools.replay import first_time
+
+    t0 = first_time(SEATTLE)
+    assert t0 is not None and t0 + float(m.group(1)) > clock + first.params.max_delay
+    # ... and recognises the route: most of its events need no new receptor
+    m = re.search(r"this run: (\d+) events, (\d+) without a new receptor", out)
+    assert m and int(m.group(2)) > 0.8 * int(m.group(1)), out
+    # keeping the log's times on a map that is past them is refused, in one line
+    assert main([*args, "--time-offset", "0"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "time would go backwards; use --time-offset auto" in err and "\n" not in err
+    params = tmp_path / "p.json"
+    params.write_text("{}")
+    assert main([*args, "--params", str(params)]) == 2
+    assert "--map keeps the map's own parameters" in capsys.readouterr().err
