@@ -461,8 +461,9 @@ def add_publish_args(parser: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--modalities",
         metavar="SPEC,...",
-        help="laser, sonar, laser_left, laser_right or NAME=START:STOP "
-        "(default: those of them with a live node on the mesh)",
+        help="laser, sonar, laser_left, laser_right or NAME=START:STOP (default: with "
+        "--publish those of them with a live node on the mesh, in process laser, or "
+        "sonar for a sonar CSV)",
     )
     g.add_argument(
         "--no-sync",

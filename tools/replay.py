@@ -8,6 +8,11 @@ one JSON line (``--out``) in the format ``dtem eval`` reads. ``--snapshot``
 writes the learned map(s) atomically; ``--map`` continues a saved map, the
 log's times shifted to start more than max_delay after the map's clock
 (``--time-offset``, default auto), so a log replayed again is a new run.
+
+With ``--publish`` the same offset continues the running nodes' clock (read
+from their status); after the feed each node's status tells what it accepted
+and rejected, and the exit code is 1 if it rejected anything (docs/tools.md,
+"A mesh by hand").
 """
 
 from __future__ import annotations
@@ -217,9 +222,9 @@ def register(sub: Any) -> None:
         type=time_offset_arg,
         default=None,
         metavar="auto|0|S",
-        help="seconds added to the log's times; auto (default) starts the log more than "
-        "max_delay after the map's clock (the nodes' with --publish, --map's in process), "
-        "0 keeps the log's times",
+        help="seconds added to the log's times; auto (default): a log that starts before "
+        "the map's clock (the nodes' with --publish, --map's in process) is shifted to "
+        "start more than max_delay after it; 0 keeps the log's times",
     )
     p.add_argument("--publish", action="store_true", help="publish the log to a mesh instead")
 
