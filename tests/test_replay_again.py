@@ -23,8 +23,11 @@ pytestmark = [pytest.mark.mesh, pytest.mark.timeout(300)]
 
 DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data"
 ACES = (DATA / "carmen" / "aces-corrected.log.gz").resolve()
-LIMIT = 150  # 424 s of the ACES log: loops back on itself once pass 2 starts
+LIMIT = 150  # 424 s of the ACES log, about a second a pass
 OFFSET = re.compile(r"^time offset ([+-][0-9.]+) s", re.M)
+FIGURES = re.compile(
+    r"(\d+) events, (\d+) \(\d+%\) without a new receptor, mean continuity ([0-9.]+)"
+)
 
 
 @pytest.fixture
@@ -67,7 +70,9 @@ def test_three_passes_into_one_node_are_learned_and_recognised(mesh, aces, tmp_p
         keys.events(mesh.name, "laser"), lambda s: events.put(w.decode(s.payload, (w.Event,)))
     )
     t0 = first_time(aces)
-    offsets, clocks = [], []
+    offsets: list[float] = []
+    clocks: list[float | None] = []
+    printed: list[tuple[int, int, float]] = []
     try:
         for k in range(3):
             r = replay(mesh, aces)
@@ -77,6 +82,9 @@ def test_three_passes_into_one_node_are_learned_and_recognised(mesh, aces, tmp_p
             m = OFFSET.search(r.stdout)
             assert m, r.stdout
             offsets.append(float(m.group(1)))
+            m = FIGURES.search(r.stdout)
+            assert m, r.stdout
+            printed.append((int(m.group(1)), int(m.group(2)), float(m.group(3))))
             st = status(mesh, "laser")
             assert st.samples == LIMIT * (k + 1) and not st.rejected, st
             assert st.max_delay == 60.0
@@ -102,6 +110,10 @@ def test_three_passes_into_one_node_are_learned_and_recognised(mesh, aces, tmp_p
     cont = [sum(e.continuity or 0.0 for e in p) / len(p) for p in passes]
     known = [sum(e.created is None for e in p) / len(p) for p in passes]
     print(f"mean continuity per pass {cont}, share without a new receptor {known}")
+    # what the replay printed is what the node's event stream says
+    for k, p in enumerate(passes):
+        assert printed[k][:2] == (len(p), sum(e.created is None for e in p)), (k, printed)
+        assert printed[k][2] == pytest.approx(cont[k], abs=0.005), (k, printed, cont)
     # the first pass meets every place once; the next ones run along the route
     assert cont[0] < cont[1] <= cont[2] and cont[2] > 0.8, cont
     assert known[0] < known[1] <= known[2] and known[2] > 0.9, known

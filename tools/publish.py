@@ -303,6 +303,18 @@ def publish_log(
                 )
         specs = list(modalities)
         names = [splitter(s)[0] for s in specs]
+        tally: dict[str, list[float]] = {m: [] for m in names}
+
+        def on_event(s: Any) -> None:
+            try:
+                ev = w.decode(s.payload, (w.Event,))
+            except InputError:
+                return
+            if ev.modality in tally and ev.continuity is not None:
+                tally[ev.modality].append(ev.continuity)  # list.append: GIL-atomic
+
+        # declared before the nodes are awaited, so it reaches them before the feed
+        subs = [transport.subscribe(keys.events(mesh, m), on_event) for m in names]
         feeder = Feeder(transport, mesh, names, sync=sync, rate=rate)
         try:
             feeder.wait_ready(storage=storage, timeout=ready_timeout)
@@ -329,17 +341,6 @@ def publish_log(
             if on_plan is not None:
                 on_plan(plan)
             steps = _shifted(steps, offset)
-            tally: dict[str, list[float]] = {m: [] for m in names}
-
-            def on_event(s: Any) -> None:
-                try:
-                    ev = w.decode(s.payload, (w.Event,))
-                except InputError:
-                    return
-                if ev.modality in tally and ev.continuity is not None:
-                    tally[ev.modality].append(ev.continuity)  # list.append: GIL-atomic
-
-            subs = [transport.subscribe(keys.events(mesh, m), on_event) for m in names]
             if progress:
                 from tqdm import tqdm
 
@@ -348,10 +349,10 @@ def publish_log(
             else:
                 n = feeder.feed(steps)
             after = feeder.statuses()
-            for h in subs:
-                h.close()
         finally:
             feeder.close()
+            for h in subs:
+                h.close()
     finally:
         if own:
             transport.close()
