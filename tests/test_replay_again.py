@@ -118,7 +118,7 @@ def test_three_passes_into_one_node_are_learned_and_recognised(mesh, aces, tmp_p
     assert cont[0] < cont[1] <= cont[2] and cont[2] > 0.8, cont
     assert known[0] < known[1] <= known[2] and known[2] > 0.9, known
     # lock-step: the node's map is the in-process learner's on the shifted passes
-    from dtem.tools.publish import _shifted, log_steps
+    from dtem.tools.publish import log_steps, shifted
 
     from dtem.core import Learner
     from dtem.core.export import map_json
@@ -126,7 +126,7 @@ def test_three_passes_into_one_node_are_learned_and_recognised(mesh, aces, tmp_p
 
     lrn = Learner(modality="laser")
     for o in offsets:
-        run_fused({"laser": lrn}, _shifted(log_steps(aces, ["laser"], limit=LIMIT), o))
+        run_fused({"laser": lrn}, shifted(log_steps(aces, ["laser"], limit=LIMIT), o))
     replies = [r for r in mesh.transport.get(keys.map_(mesh.name, "laser"), timeout=10) if r.ok]
     assert replies
     snap = w.decode(replies[0].payload, (w.Snapshot,), max_size=None)

@@ -50,6 +50,7 @@ __all__ = [
     "publish_log",
     "rejection_lines",
     "run_publish",
+    "shifted",
     "split_scans",
     "splitter",
     "time_offset_arg",
@@ -126,7 +127,10 @@ replay feeds by default when their nodes are live."""
 
 REASONS: dict[str, tuple[str, str]] = {
     "time_backwards": ("time went backwards", "use --time-offset auto"),
-    "overload": ("the node's input queue was full", "feed slower (--rate) or lock-step"),
+    "overload": (
+        "the node's input queue was full",
+        "feed slower (--rate) or lock-step (drop --no-sync)",
+    ),
     "sync_timeout": (
         "lock-step lists of the other nodes did not arrive in time",
         "check every fed modality has a running node, or raise the node's --sync-timeout",
@@ -236,7 +240,8 @@ def _peek(steps: Iterator[Step]) -> tuple[float | None, Iterator[Step]]:
     return first[0], itertools.chain([first], steps)
 
 
-def _shifted(steps: Iterable[Step], offset: float) -> Iterator[Step]:
+def shifted(steps: Iterable[Step], offset: float) -> Iterator[Step]:
+    """``steps`` with ``offset`` added to every time."""
     if offset == 0.0:
         yield from steps
         return
@@ -340,7 +345,7 @@ def publish_log(
             plan = Plan(specs, live, skipped, clock, max(delays), first_t, offset, auto)
             if on_plan is not None:
                 on_plan(plan)
-            steps = _shifted(steps, offset)
+            steps = shifted(steps, offset)
             if progress:
                 from tqdm import tqdm
 

@@ -116,7 +116,7 @@ def replay(
     -> learner) continues those maps instead of new ones; ``time_offset`` is
     added to every time (see :func:`map_offset`)."""
     from dtem.tools.logs import count_scans
-    from dtem.tools.publish import _shifted, log_steps
+    from dtem.tools.publish import log_steps, shifted
 
     from dtem.core import Learner, Params
     from dtem.core.fusion import run_fused
@@ -127,7 +127,7 @@ def replay(
         name: (learners or {}).get(name) or Learner(p, modality=name)
         for name in (m.partition("=")[0] for m in mods)
     }
-    steps: Iterable[Any] = _shifted(log_steps(log, mods, start=start, limit=limit), time_offset)
+    steps: Iterable[Any] = shifted(log_steps(log, mods, start=start, limit=limit), time_offset)
     if progress:
         total = max(0, count_scans(log) - start)
         steps = _progress(steps, total if limit is None else min(total, limit), Path(log).name)
