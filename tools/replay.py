@@ -123,10 +123,11 @@ def replay(
 
     mods = list(modalities) if modalities else default_modalities(log)
     p = params or Params()
-    lrns = {
-        name: (learners or {}).get(name) or Learner(p, modality=name)
-        for name in (m.partition("=")[0] for m in mods)
-    }
+    given = learners or {}
+    lrns = {}
+    for name in (m.partition("=")[0] for m in mods):
+        lrn = given.get(name)
+        lrns[name] = Learner(p, modality=name) if lrn is None else lrn
     steps: Iterable[Any] = shifted(log_steps(log, mods, start=start, limit=limit), time_offset)
     if progress:
         total = max(0, count_scans(log) - start)
