@@ -127,5 +127,6 @@ def check_remote(
         if sensors < 1:
             raise InvalidRemoteError(f"remote sensors must be >= 1, got {sensors}")
         seen.add(rid)
-        out.append(RemoteHypothesis(rid, seq, act, sensors))
+        if act > 0.0:  # a candidate outside the sender's wave (change 8) mirrors nothing
+            out.append(RemoteHypothesis(rid, seq, act, sensors))
     return out, tf

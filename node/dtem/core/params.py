@@ -100,6 +100,15 @@ class RecognitionParams(_Frozen):
     confirm: int = Field(
         40, ge=1, description="inliers (≈ decimetres of matched structure) that confirm a place"
     )
+    place_radius: float = Field(
+        3.0, gt=0.0, description="a scan aligned further (m) from a keyframe is not at its place"
+    )
+    place_heading: float = Field(
+        0.7853981633974483,
+        gt=0.0,
+        description="nor one turned further (radians) from it: a 180° laser cannot "
+        "recognise a place from behind (both as the shared data README defines a place)",
+    )
 
     @model_validator(mode="after")
     def _check(self) -> RecognitionParams:

@@ -35,11 +35,16 @@ class MatcherSettings(NamedTuple):
     """How hard the matcher tries, and what counts as matched structure."""
 
     headings: tuple[float, ...] = (0.0, -0.3, 0.3)
-    """Initial heading guesses (radians), each from zero translation."""
+    """Initial heading guesses (radians)."""
+    shifts: tuple[float, ...] = (0.0, -1.5, 1.5)
+    """Initial forward shifts (m), each with every heading: a place revisited a
+    few metres further along a corridor is beyond the gate from zero."""
     gate: float = 1.0
     """Largest point-to-point distance (m) a pair may have in the first iteration."""
     inlier: float = 0.1
     """A query point within this distance (m) of the target after alignment is an inlier."""
+    spacing: float = 0.1
+    """The target is thinned to this spacing (m) to count its side of the overlap."""
     coarse_iterations: int = 4
     iterations: int = 20
 
@@ -51,6 +56,9 @@ class Match(NamedTuple):
     """Query points (thinned) within ``inlier`` of the target after alignment."""
     points: int
     """Query points (thinned) tried."""
+    overlap: int
+    """Target points (thinned the same way) within ``inlier`` of the aligned
+    query: the match seen from the other side."""
     dx: float
     dy: float
     dtheta: float
@@ -246,26 +254,58 @@ def _icp(
 
 
 @kernel
+def _reverse_hits(
+    query: F64, sparse_target: F64, x: float, y: float, th: float, inlier: float
+) -> int:
+    """Points of ``sparse_target`` within ``inlier`` of the query moved by (x, y, th)."""
+    c, s = math.cos(th), math.sin(th)
+    moved = np.empty_like(query)
+    for i in range(query.shape[0]):
+        moved[i, 0] = c * query[i, 0] - s * query[i, 1] + x
+        moved[i, 1] = s * query[i, 0] + c * query[i, 1] + y
+    origin, order, start, nx, ny = _grid(moved, inlier)
+    hits = 0
+    for i in range(sparse_target.shape[0]):
+        j, _ = _nearest(
+            sparse_target[i, 0], sparse_target[i, 1], moved, origin, order, start, nx, ny,
+            inlier, inlier,
+        )  # fmt: skip
+        if j >= 0:
+            hits += 1
+    return hits
+
+
+@kernel
 def _match(
-    query: F64, target: F64, headings: F64, gate: float, inlier: float,
-    coarse: int, iterations: int,
+    query: F64, sparse: F64, target: F64, headings: F64, shifts: F64, gate: float,
+    inlier: float, coarse: int, iterations: int,
 ) -> tuple[int, float, float, float]:  # fmt: skip
+    """The guesses run ``coarse`` iterations on the ``sparse`` query; the one
+    with most inliers there is refined on the whole query."""
     normals = _normals(target, 4.0 * inlier + 0.2)
     origin, order, start, nx, ny = _grid(target, gate)
     best_h, best_x, best_y, best_t = -1, 0.0, 0.0, 0.0
-    for g in range(headings.shape[0]):
-        x, y, th, hits = _icp(
-            query, target, normals, origin, order, start, nx, ny, gate,
-            0.0, 0.0, headings[g], gate, inlier, coarse,
-        )  # fmt: skip
-        if hits > best_h:
-            best_h, best_x, best_y, best_t = hits, x, y, th
+    qcx, qcy = sparse[:, 0].mean(), sparse[:, 1].mean()
+    tcx, tcy = target[:, 0].mean(), target[:, 1].mean()
+    for f in range(shifts.shape[0] + 1):
+        for g in range(headings.shape[0]):
+            th0 = headings[g]
+            c, s = math.cos(th0), math.sin(th0)
+            if f < shifts.shape[0]:  # a forward shift
+                x0, y0 = shifts[f] * c, shifts[f] * s
+            else:  # the centroids on each other: the scans' structure overlaid
+                x0, y0 = tcx - (c * qcx - s * qcy), tcy - (s * qcx + c * qcy)
+            x, y, th, hits = _icp(
+                sparse, target, normals, origin, order, start, nx, ny, gate,
+                x0, y0, th0, gate, inlier, coarse,
+            )  # fmt: skip
+            if hits > best_h:
+                best_h, best_x, best_y, best_t = hits, x, y, th
+
     x, y, th, hits = _icp(
         query, target, normals, origin, order, start, nx, ny, gate,
         best_x, best_y, best_t, 0.5 * gate, inlier, iterations,
     )  # fmt: skip
-    if hits < best_h:  # refinement may only help
-        return best_h, best_x, best_y, best_t
     return hits, x, y, th
 
 
@@ -282,10 +322,11 @@ def match_scans(query: F64, target: F64, settings: MatcherSettings = MatcherSett
     if q.ndim != 2 or q.shape[1] != 2 or t.ndim != 2 or t.shape[1] != 2:
         raise ValueError("query and target must be point arrays of shape (n, 2)")
     if q.shape[0] < 3 or t.shape[0] < 3:
-        return Match(0, int(q.shape[0]), 0.0, 0.0, 0.0)
+        return Match(0, int(q.shape[0]), 0, 0.0, 0.0, 0.0)
     s = settings
     hits, x, y, th = _match(
-        q, t, np.asarray(s.headings, dtype=np.float64), s.gate, s.inlier,
-        s.coarse_iterations, s.iterations,
+        q, thin_points(q, 3.0 * s.spacing), t, np.asarray(s.headings, dtype=np.float64), np.asarray(s.shifts, dtype=np.float64),
+        s.gate, s.inlier, s.coarse_iterations, s.iterations,
     )  # fmt: skip
-    return Match(int(hits), int(q.shape[0]), float(x), float(y), float(th))
+    back = _reverse_hits(q, thin_points(t, s.spacing), x, y, th, s.inlier)
+    return Match(int(hits), int(q.shape[0]), int(back), float(x), float(y), float(th))

@@ -13,13 +13,15 @@ change 8):
   previous event (receptor ids are in creation order, so these are the old
   visit's next places: the robot following a route it drove before).
 
-Only receptors created at least ``min_age`` before the event are candidates:
-the robot's own recent trail is no earlier visit. Pure: the result is a
-function of the calls, in order.
+Only receptors created at least ``min_age`` before the event are verified:
+the robot's own recent trail is no earlier visit. The wave's younger
+hypotheses stay in the list, unverified (``recent``), below what a match
+confirms. Pure: the result is a function of the calls, in order.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import NamedTuple
 
@@ -28,13 +30,13 @@ from numpy.typing import NDArray
 
 from ..params import RecognitionParams
 from .keyframes import KeyframeStore, descriptor
-from .matcher import MatcherSettings, match_scans, scan_points, thin_points
+from .matcher import Match, MatcherSettings, match_scans, scan_points, thin_points
 
 __all__ = ["SOURCES", "Candidate", "Recognizer", "confidence"]
 
 F64 = NDArray[np.float64]
 
-SOURCES = ("wave", "cluster", "appearance", "track")
+SOURCES = ("wave", "cluster", "appearance", "track", "recent")
 _TRACK_KEPT = 2  # confirmed places followed at the next event
 
 
@@ -57,6 +59,20 @@ UNVERIFIED = 0.25
 """An unverifiable hypothesis (no keyframe) is as sure as a quarter of its activity."""
 
 
+OFF_PLACE = 0.25
+"""What is left of a match's evidence when the scan lies outside the place."""
+
+
+def evidence(m: Match, radius: float, heading: float) -> int:
+    """Matched structure, counted from both sides; a quarter of it where the
+    alignment puts the scan further than ``radius`` metres or ``heading``
+    radians from the keyframe (a neighbouring place, not this one)."""
+    e = min(m.inliers, m.overlap)
+    if math.hypot(m.dx, m.dy) > radius or abs(m.dtheta) > heading:
+        return int(e * OFF_PLACE)
+    return e
+
+
 def confidence(inliers: int | None, activity: float, confirm: int) -> float:
     """How sure an answer is, in ``[0, 1)``.
 
@@ -77,7 +93,7 @@ class Recognizer:
 
     def __init__(self, params: RecognitionParams) -> None:
         self.p = params
-        self.settings = MatcherSettings(inlier=params.inlier)
+        self.settings = MatcherSettings(inlier=params.inlier, spacing=params.spacing)
         self.keyframes: KeyframeStore | None = None  # made by the first keyframe
         self.born = np.zeros(0)  # creation time by local receptor id (NaN: unknown)
         self.track: list[int] = []  # receptors confirmed at the last event
@@ -128,6 +144,8 @@ class Recognizer:
         def offer(r: int, source: str) -> None:
             # unknown age (made by feed_event, or restored from an older map): old
             if r < 0 or (r < born.size and born[r] >= before):
+                if source == "wave":  # the recent trail: listed, never verified
+                    out.setdefault(r, []).append("recent")
                 return
             if source == "wave" or (kf is not None and kf.row_of(r) is not None):
                 out.setdefault(r, []).append(source)
@@ -154,15 +172,14 @@ class Recognizer:
                 self.hits[s] += 1
             a = active.get(r, 0.0)
             row = kf.row_of(r) if kf is not None else None
-            if row is None or kf is None:
+            if row is None or kf is None or sources == ["recent"]:
                 c = confidence(None, a, p.confirm)
                 out.append(Candidate(r, a, c, False, 0, None, tuple(sources)))
                 continue
             target = kf.points(row, p.angle_min, p.angle_max, p.max_range)
             m = match_scans(query, target, self.settings)
-            c = confidence(m.inliers, a, p.confirm)
-            out.append(
-                Candidate(r, a, c, True, m.inliers, (m.dx, m.dy, m.dtheta), tuple(sources))
-            )
+            e = evidence(m, p.place_radius, p.place_heading)
+            c = confidence(e, a, p.confirm)
+            out.append(Candidate(r, a, c, True, e, (m.dx, m.dy, m.dtheta), tuple(sources)))
         out.sort(key=lambda c: (-c.confidence, c.receptor))
         return out
