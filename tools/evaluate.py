@@ -178,6 +178,9 @@ SECTORS = 90
 CLIP_RANGE = 20.0
 MAX_SHIFT_DEG = 15.0
 SEQUENCE_LENGTH = 10
+VERIFY_K = 5
+"""Candidates the two-step baseline verifies (ALGORITHM §9: K = 5 holds most
+of what K = 20 gains)."""
 LAP_TOLERANCE = 0.1
 """Fraction of a lap within which two sonar readings are at the same place."""
 
@@ -853,6 +856,7 @@ def baseline_matches(
     query_idx: np.ndarray | None = None,
     *,
     sequence_length: int = SEQUENCE_LENGTH,
+    verify_k: int = 0,
 ) -> dict[str, Matches]:
     """The two baselines' answers to queries ``query_idx`` of a log (no scoring).
 
@@ -865,11 +869,16 @@ def baseline_matches(
         ``None`` for all scans.
     sequence_length
         Scans per sequence of the sequence baseline.
+    verify_k
+        With ``verify_k > 0`` (laser logs), also the two-step pipeline: the
+        nearest neighbour's ``verify_k`` best candidates, each verified
+        against the query scan with dtem's scan matcher; the answer is the
+        best verified, scored by its confidence without activity.
 
     Returns
     -------
     ``{"nearest-neighbour": Matches, "sequence-10": Matches}`` (the number is
-    ``sequence_length``).
+    ``sequence_length``), and ``"nn-topK+verify"`` with ``verify_k``.
     """
     if not scans:
         raise EvaluationError("no scans to evaluate on")
@@ -901,6 +910,10 @@ def baseline_matches(
     pos = np.full(n, -1, dtype=np.int64)
     pos[rows] = np.arange(rows.size)
 
+    verify = verify_k > 0 and not _is_ring(scans[0])
+    vf_score = np.full(q.size, np.nan)
+    vf_ans = np.zeros(q.size, dtype=np.int64)
+    verifier = _ScanVerifier(scans) if verify else None
     nn_score = np.full(q.size, np.nan)
     nn_ans = np.zeros(q.size, dtype=np.int64)
     seq_score = np.full(q.size, np.nan)
@@ -911,6 +924,11 @@ def baseline_matches(
         row = dist[pos[i], :end]
         j = int(np.argmin(row))
         nn_score[a], nn_ans[a] = -float(row[j]), j
+        if verifier is not None:
+            k = min(verify_k, end)
+            top = np.argpartition(row, k - 1)[:k] if k < end else np.arange(end)
+            top = top[np.lexsort((top, row[top]))]  # nearest first, ties by index
+            vf_score[a], vf_ans[a] = verifier.best(i, top)
         if i < L - 1 or end < L:
             continue
         # candidate j's sequence is j-L+1..j, the query's i-L+1..i
@@ -919,10 +937,58 @@ def baseline_matches(
             acc += dist[pos[i - k], L - 1 - k : end - k]
         j = int(np.argmin(acc))
         seq_score[a], seq_ans[a] = -float(acc[j]) / L, j + L - 1
-    return {
+    out = {
         "nearest-neighbour": Matches(q, nn_score, nn_ans),
         f"sequence-{L}": Matches(q, seq_score, seq_ans),
     }
+    if verify:
+        out[f"nn-top{verify_k}+verify"] = Matches(q, vf_score, vf_ans)
+    return out
+
+
+class _ScanVerifier:
+    """The standard two-step pipeline's second step, with dtem's own matcher
+    and scoring (:mod:`dtem.core.recognition`): every scan of the log is a
+    keyframe, the beams' geometry from the log, the laser defaults otherwise."""
+
+    def __init__(self, scans: Sequence[Scan]) -> None:
+        from dtem.core.params import RecognitionParams
+        from dtem.core.recognition import MatcherSettings
+
+        s0 = scans[0]
+        half = math.pi / 2
+        self.p = RecognitionParams(
+            angle_min=s0.angle_min if s0.angle_min is not None else -half,
+            angle_max=s0.angle_max if s0.angle_max is not None else half,
+        )
+        self.settings = MatcherSettings(inlier=self.p.inlier, spacing=self.p.spacing)
+        self.scans = scans
+        self._points: dict[int, np.ndarray] = {}
+
+    def points(self, i: int) -> np.ndarray:
+        from dtem.core.recognition import scan_points
+
+        pts = self._points.get(i)
+        if pts is None:
+            p = self.p
+            pts = scan_points(self.scans[i].ranges, p.angle_min, p.angle_max, p.max_range)
+            self._points[i] = pts
+        return pts
+
+    def best(self, i: int, candidates: np.ndarray) -> tuple[float, int]:
+        """``(confidence, scan)`` of the candidate that verifies best (first on ties)."""
+        from dtem.core.recognition import match_scans, thin_points
+        from dtem.core.recognition.recognizer import confidence, evidence
+
+        p = self.p
+        query = thin_points(self.points(i), p.spacing)
+        best_e, best_j = -1, int(candidates[0])
+        for j in candidates.tolist():
+            m = match_scans(query, self.points(j), self.settings)
+            e = evidence(m, p.place_radius, p.place_heading)
+            if e > best_e:
+                best_e, best_j = e, j
+        return confidence(best_e, 0.0, p.confirm), best_j
 
 
 def baseline_scores(
@@ -931,6 +997,7 @@ def baseline_scores(
     *,
     truth: GroundTruth | None = None,
     sequence_length: int = SEQUENCE_LENGTH,
+    verify_k: int = 0,
 ) -> dict[str, Scores]:
     """The two baselines of the README, scored on queries ``query_idx`` of a log.
 
@@ -952,7 +1019,9 @@ def baseline_scores(
     ``sequence_length``).
     """
     truth = truth or ground_truth(scans)
-    matches = baseline_matches(scans, query_idx, sequence_length=sequence_length)
+    matches = baseline_matches(
+        scans, query_idx, sequence_length=sequence_length, verify_k=verify_k
+    )
     out: dict[str, Scores] = {}
     revisit: np.ndarray | None = None
     for name, m in matches.items():
@@ -995,6 +1064,7 @@ def evaluate(
     *,
     queries: Literal["scans", "events"] = "scans",
     all_scans: bool = False,
+    verify_k: int = VERIFY_K,
 ) -> Report:
     """Score the events file against the log and run the baselines.
 
@@ -1002,7 +1072,8 @@ def evaluate(
     dtem answered by the newest event at or before it, for the baselines by
     themselves. ``"events"``: one query per event; the baselines' queries are
     then the scans at the events' times (the union over modalities), or every
-    scan of the log with ``all_scans``.
+    scan of the log with ``all_scans``. ``verify_k`` candidates of the nearest
+    neighbour are verified for the third baseline (0: none).
     """
     every = queries == "scans"
     all_scans = all_scans or every
@@ -1018,7 +1089,7 @@ def evaluate(
             score_events(scans, group, truth=truth, name=f"dtem[{modality}]", every_scan=every)
         )
     query = None if all_scans else np.unique(event_scan_indices(truth.t, events))
-    results.extend(baseline_scores(scans, query, truth=truth).values())
+    results.extend(baseline_scores(scans, query, truth=truth, verify_k=verify_k).values())
     starts = None if truth.lap_starts is None else tuple(int(s) for s in truth.lap_starts)
     return Report(
         log=str(log),
@@ -1058,7 +1129,13 @@ def _table(report: Report) -> Iterable[str]:
 
 
 def _run(args: argparse.Namespace) -> int:
-    report = evaluate(args.log, args.events, queries=args.queries, all_scans=args.all_scans)
+    report = evaluate(
+        args.log,
+        args.events,
+        queries=args.queries,
+        all_scans=args.all_scans,
+        verify_k=args.verify_k,
+    )
     if args.json:
         print(json.dumps(report.to_json(), indent=2))
     else:
@@ -1085,6 +1162,14 @@ def register(subparsers: Any) -> None:
         default="scans",
         help="scans (default): every scan is a query, dtem answering with its newest "
         "event at or before it; events: one query per event",
+    )
+    parser.add_argument(
+        "--verify-k",
+        type=int,
+        default=VERIFY_K,
+        metavar="K",
+        help=f"the two-step baseline verifies the nearest neighbour's K best candidates "
+        f"with dtem's scan matcher (default {VERIFY_K}; 0: leave it out)",
     )
     parser.add_argument(
         "--all-scans",
