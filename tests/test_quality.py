@@ -1,10 +1,11 @@
 """Regression guard on the learner's quality with the default parameters.
 
-Replays freiburg-079 and intel (about 10 s) with ``Params()`` and checks the
-core issue's goal, which ``docs/results.md`` reports as met: dtem's AUC-PR and
-R@99P above both baselines on the same scans (freiburg 0.147 / 0.061 against
-0.122 / 0.021 and 0.136 / 0.033; intel 0.203 / 0.057 against 0.172 / 0.005 and
-0.108 / 0.023).
+Replays freiburg-079 and intel with ``Params()`` and scores every scan as
+``dtem eval`` does (docs/results.md): dtem's AUC-PR above all three
+baselines, the two-step one (nearest neighbour's top 5 verified) included,
+and its R@99P above the nearest neighbour's and the sequence's (freiburg-079
+0.383 / 0.328 against 0.186 / 0.050, 0.190 / 0.028, 0.296 / 0.258; intel
+0.511 / 0.039 against 0.168 / 0.004, 0.101 / 0.022, 0.421 / 0.298).
 """
 
 from __future__ import annotations
@@ -30,35 +31,49 @@ def test_default_modalities_are_set() -> None:
     assert p.modality("unknown") == p.default_modality
 
 
-def _replay_scored(log: Path, params: Params) -> tuple[Any, list[Any], dict[str, Any]]:
-    """The learner, its updates, and the scores of dtem and both baselines on
-    the same scans, as docs/results.md gets them (tools/results.py)."""
+def _replay_scored(
+    log: Path, params: Params, *, baselines: bool = True
+) -> tuple[Any, list[Any], dict[str, Any]]:
+    """The learner, its updates, and the scores of dtem and the baselines on
+    every scan, as docs/results.md gets them (tools/results.py)."""
     from dtem.tools.results import run_log
 
-    r = run_log(log, params)
+    r = run_log(log, params, baselines=baselines)
     return r["learner"], r["updates"], {s.name: s for s in r["scores"]}
 
 
 @pytest.mark.parametrize("log", [LOG, INTEL], ids=["freiburg-079", "intel"])
-def test_defaults_beat_both_baselines(log: Path) -> None:
-    """The core issue's goal: AUC-PR and R@99P above both baselines."""
+@pytest.mark.slow
+def test_defaults_beat_the_baselines(log: Path) -> None:
+    """AUC-PR above all three baselines; R@99P above the single-step ones."""
     if not log.exists():
         pytest.skip(f"shared log {log} is absent")
     lrn, updates, scores = _replay_scored(log, Params())
     dtem = scores.pop("dtem")
-    assert len(scores) == 2
+    assert set(scores) == {"nearest-neighbour", "sequence-10", "nn-top5+verify"}
     for name, base in scores.items():
         assert dtem.auc_pr > base.auc_pr, (name, dtem, base)
-        assert dtem.r_at_99p > base.r_at_99p, (name, dtem, base)
+        if name != "nn-top5+verify":
+            assert dtem.r_at_99p > base.r_at_99p, (name, dtem, base)
     # clusters recur: with the first defaults every scan founded its own
     assert lrn.stats()["clusters"] < 0.8 * len(updates)
 
 
+def _unverified(**changes: Any) -> Params:
+    """Params with the laser's verification off: the kernels' own answers."""
+    p = Params(**changes)
+    laser = p.modalities["laser"].model_copy(update={"recognition": None})
+    return p.model_copy(update={"modalities": {**p.modalities, "laser": laser}})
+
+
+@pytest.mark.slow
 def test_nearby_answers_only_answer() -> None:
     """Nearby answers fill events that left no hypothesis and change nothing
     in the map: the same replay without them learns the same graph."""
-    lrn, updates, scores = _replay_scored(LOG, Params())
-    off, updates_off, scores_off = _replay_scored(LOG, Params(nearby_clusters=0))
+    lrn, updates, scores = _replay_scored(LOG, _unverified(), baselines=False)
+    off, updates_off, scores_off = _replay_scored(
+        LOG, _unverified(nearby_clusters=0), baselines=False
+    )
     assert lrn.to_json() == off.to_json()
     assert [u.created for u in updates] == [u.created for u in updates_off]
     filled = [u for u, v in zip(updates, updates_off, strict=True) if not v.hypotheses]

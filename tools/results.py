@@ -3,7 +3,7 @@
 ``python tools/results.py --out docs`` runs, for each log of
 ``../shared/data`` (freiburg-079, intel, aces, seattle, the sonar file):
 ``dtem replay`` in process with the default parameters, then ``dtem eval``'s
-scoring (dtem on its events, both baselines on the same scans), and once more
+scoring (every scan a query, dtem and the three baselines), and once more
 with the wider temporal tolerance measured in ``docs/results.md``
 (``TOLERANT``). It writes ``OUT/results-table.md`` (the table that
 ``docs/results.md`` quotes) and ``OUT/img/pr-<log>.png`` (precision-recall
@@ -40,7 +40,8 @@ def _events(modality: str, updates: list[Any]) -> list[Any]:
         Event(
             u.t,
             modality,
-            tuple(EventHypothesis(h.id, h.seq_id, h.activity, h.pose, h.sensors)
+            tuple(EventHypothesis(h.id, h.seq_id, h.activity, h.pose, h.sensors,
+                                  h.confidence, h.verified)
                   for h in u.hypotheses),
             u.receptors,
             u.pose,
@@ -53,9 +54,10 @@ def _events(modality: str, updates: list[Any]) -> list[Any]:
     ]  # fmt: skip
 
 
-def run_log(path: Path, params: Any) -> dict[str, Any]:
-    """Replay ``path`` with ``params`` and score dtem and both baselines on the
-    same scans; also returns the learner and its updates."""
+def run_log(path: Path, params: Any, *, baselines: bool = True) -> dict[str, Any]:
+    """Replay ``path`` with ``params`` and score dtem and the three baselines
+    on every scan of the log (``dtem eval``'s default); also returns the
+    learner and its updates."""
     from dtem.tools import evaluate as ev
     from dtem.tools.logs import load_scans
     from dtem.tools.replay import default_modalities, replay
@@ -68,9 +70,8 @@ def run_log(path: Path, params: Any) -> dict[str, Any]:
     truth = ev.ground_truth(scans)
     (mod,) = updates
     events = _events(mod, updates[mod])
-    dtem = ev.score_events(scans, events, truth=truth, name="dtem")
-    query = np.unique(ev.event_scan_indices(truth.t, events))
-    base = ev.baseline_scores(scans, query, truth=truth)
+    dtem = ev.score_events(scans, events, truth=truth, name="dtem", every_scan=True)
+    base = ev.baseline_scores(scans, None, truth=truth, verify_k=ev.VERIFY_K) if baselines else {}
     st = learners[mod].stats()
     return {
         "modality": mod,
@@ -111,7 +112,7 @@ def plot(log: str, by_params: dict[str, dict[str, Any]], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(5.5, 4.0), dpi=110)
-    styles = {"dtem": "-", "nearest-neighbour": "--", "sequence-10": ":"}
+    styles = {"dtem": "-", "nearest-neighbour": "--", "sequence-10": ":", "nn-top5+verify": "-."}
     for k, (label, r) in enumerate(by_params.items()):
         for s in r["scores"]:
             if s.name != "dtem" and k > 0:

@@ -366,6 +366,23 @@ class HypothesisEntry(BaseModel):
     id: int = Field(ge=0, description="receptor id in the sender's map")
     seq_id: int = Field(ge=0)
     activity: float = Field(allow_inf_nan=False)
+    confidence: float | None = Field(
+        default=None,
+        ge=0.0,
+        le=1.0,
+        allow_inf_nan=False,
+        description="what to threshold: the verification combined with the activity "
+        "(the activity where the sender verifies nothing); lists are sorted by it. "
+        "Absent from senders before it: then read the activity",
+    )
+    verified: bool = Field(
+        default=False, description="the sender's scan was aligned to this receptor's keyframe"
+    )
+    offset: Pose | None = Field(
+        default=None,
+        description="where verified: the sender's current pose (dx, dy, dθ) in the frame of "
+        "the receptor's keyframe (metres, radians)",
+    )
     sensors: int = Field(default=1, ge=1)
     pose: Pose | None = None
     label: Label | None = Field(

@@ -127,6 +127,6 @@ def check_remote(
         if sensors < 1:
             raise InvalidRemoteError(f"remote sensors must be >= 1, got {sensors}")
         seen.add(rid)
-        if act > 0.0:  # a candidate outside the sender's wave (change 8) mirrors nothing
+        if act > 0.0:  # a candidate outside the sender's wave (change 6) mirrors nothing
             out.append(RemoteHypothesis(rid, seq, act, sensors))
     return out, tf

@@ -100,7 +100,7 @@ class Learner:
         return self._recognise(u, arr, y)
 
     def _recognise(self, u: Update, ranges: np.ndarray, y: np.ndarray) -> Update:
-        """The event's list replaced by its verified revisit candidates (change 8)."""
+        """The event's list replaced by its verified revisit candidates (change 6)."""
         rec = self._recognizer
         assert rec is not None
         wave = [(h.id, h.activity) for h in u.hypotheses]

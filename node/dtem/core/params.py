@@ -65,7 +65,7 @@ class ClusteringParams(_Frozen):
 
 class RecognitionParams(_Frozen):
     """Keyframes and geometric verification of a range-scan modality
-    (docs/algorithm.md, change 8).
+    (docs/algorithm.md, change 6).
 
     Each receptor created from a sample keeps its scan (ranges in float16, at
     most ``max_keyframes``); after every event the candidates (the wave's

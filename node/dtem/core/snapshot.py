@@ -17,7 +17,7 @@ in the order of ``graph.SNAPSHOT_RI``), edges ``ef`` and ``ei`` (``graph``'s
 ``EF_*`` and ``EI_*`` order). Version 2 dropped the class
 linked list of version 1 (``RI_NEXT_CLS``, receptor row 9, and ``cls_tab``);
 version 1 snapshots are still read. Version 3 adds ``"recognition"`` to the
-body where the modality verifies (docs/algorithm.md, change 8): the
+body where the modality verifies (docs/algorithm.md, change 6): the
 keyframes' arrays (receptor ids, creation times, float16 ranges,
 descriptors), the receptors' creation times ``born`` and the places being
 followed ``track``; versions 1 and 2 load without keyframes (their

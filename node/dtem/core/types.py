@@ -28,7 +28,7 @@ class Hypothesis(NamedTuple):
     confidence: float
     """What to threshold: the activity where the modality verifies nothing,
     else the verification combined with the activity (docs/algorithm.md,
-    change 8). Lists are sorted by it."""
+    change 6). Lists are sorted by it."""
     verified: bool = False
     """Whether the current scan was aligned to the receptor's keyframe."""
     offset: Pose | None = None

@@ -1,4 +1,4 @@
-"""Recognition you can act on (docs/algorithm.md, change 8): keyframes, a 2D
+"""Recognition you can act on (docs/algorithm.md, change 6): keyframes, a 2D
 scan matcher, revisit candidates from four sources, and a confidence that
 combines the match with the sequence activity."""
 

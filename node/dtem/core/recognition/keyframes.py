@@ -12,7 +12,7 @@ The appearance descriptor is the histogram of pairwise distances between
 the scan's points (thinned to 0.2 m), a shape distribution that a rotation
 of the robot does not change and a step of a metre changes little; as an
 index over the keyframes it holds a right place more often than the range
-quantiles the clustering uses (docs/algorithm.md, change 8).
+quantiles the clustering uses (docs/algorithm.md, change 6).
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """A 2D scan matcher: point-to-line ICP from several heading guesses.
 
-Geometric verification of a place hypothesis (docs/algorithm.md, change 8):
+Geometric verification of a place hypothesis (docs/algorithm.md, change 6):
 the current scan (the *query*) is aligned to the keyframe of a candidate
 receptor (the *target*), and the match is scored by the number of query
 points that lie on the target's structure after alignment. The query is

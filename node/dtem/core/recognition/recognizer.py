@@ -4,7 +4,7 @@ After each event of a range-scan modality, :class:`Recognizer` gathers
 revisit candidates from four sources, aligns the current scan to each
 candidate's keyframe with the scan matcher, and ranks them by a confidence
 that combines the match and the sequence activity (docs/algorithm.md,
-change 8):
+change 6):
 
 - **wave**: the event's hypotheses (the thesis' activity waves);
 - **cluster**: receptors of the event's own and the nearest clusters;

@@ -1,0 +1,218 @@
+"""Keyframes, the scan matcher and verified hypotheses (docs/algorithm.md, change 6)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import msgpack
+import numpy as np
+import pytest
+
+from dtem.core import CorruptSnapshotError, Learner, Params
+from dtem.core.params import RecognitionParams
+from dtem.core.recognition import Recognizer, match_scans, scan_points, thin_points
+from dtem.core.recognition.keyframes import KeyframeStore, descriptor
+from dtem.core.recognition.recognizer import confidence, evidence
+
+DATA = (Path(__file__).resolve().parents[1] / ".." / "shared" / "data").resolve()
+SEATTLE = DATA / "carmen" / "seattle-corrected.log.gz"
+
+# -- a synthetic room: walls, a doorway and a box, seen by a 180° laser ------------------
+
+WALLS = [
+    ((-2.0, -3.0), (8.0, -3.0)),
+    ((8.0, -3.0), (8.0, 3.0)),
+    ((8.0, 3.0), (-2.0, 3.0)),
+    ((-2.0, 3.0), (-2.0, 1.0)),
+    ((-2.0, -1.0), (-2.0, -3.0)),
+    ((3.0, -1.0), (4.0, -1.0)),
+    ((4.0, -1.0), (4.0, 0.5)),
+    ((4.0, 0.5), (3.0, 0.5)),
+    ((3.0, 0.5), (3.0, -1.0)),
+]
+
+
+def raycast(pose: tuple[float, float, float], beams: int = 361, max_range: float = 30.0):
+    """Ranges of a laser at ``pose`` over -90° … +90° (first beam rightmost)."""
+    x, y, th = pose
+    out = np.full(beams, max_range)
+    for i, a in enumerate(np.linspace(-math.pi / 2, math.pi / 2, beams)):
+        dx, dy = math.cos(th + a), math.sin(th + a)
+        for (ax, ay), (bx, by) in WALLS:
+            ex, ey = bx - ax, by - ay
+            den = -dx * ey + dy * ex
+            if abs(den) < 1e-12:
+                continue
+            t = (-(ax - x) * ey + (ay - y) * ex) / den
+            u = (dx * (ay - y) - dy * (ax - x)) / den
+            if t > 0 and 0 <= u <= 1 and t < out[i]:
+                out[i] = t
+    return out
+
+
+def points(ranges: np.ndarray) -> np.ndarray:
+    return scan_points(ranges, -math.pi / 2, math.pi / 2, 30.0)
+
+
+@pytest.mark.parametrize(
+    "pose",
+    [(0.0, 0.0, 0.0), (0.5, 0.3, 0.2), (1.5, -0.5, -0.35), (-0.4, 0.6, 0.3), (1.2, 0.0, 0.0)],
+)
+def test_matcher_recovers_a_known_transform(pose: tuple[float, float, float]) -> None:
+    rng = np.random.default_rng(1)
+    target = points(raycast((0.0, 0.0, 0.0)))
+    query = thin_points(points(raycast(pose) + rng.normal(0.0, 0.01, 361)), 0.1)
+    m = match_scans(query, target)
+    assert math.hypot(m.dx - pose[0], m.dy - pose[1]) < 0.05
+    assert abs(m.dtheta - pose[2]) < 0.02
+    assert m.inliers >= 0.8 * m.points and m.overlap >= 0.6 * m.points
+
+
+def test_a_scan_of_another_room_matches_little() -> None:
+    target = points(raycast((0.0, 0.0, 0.0)))
+    bearings = np.linspace(-math.pi / 2, math.pi / 2, 361)
+    cave = 2.5 + 1.2 * np.sin(7 * bearings)  # a wavy cave: no straight wall anywhere
+    other = thin_points(points(cave), 0.1)
+    m = match_scans(other, target)
+    same = match_scans(thin_points(points(raycast((0.2, 0.1, 0.05))), 0.1), target)
+    assert min(m.inliers, m.overlap) < 0.3 * min(same.inliers, same.overlap)
+
+
+def test_matcher_edge_cases() -> None:
+    target = points(raycast((0.0, 0.0, 0.0)))
+    assert match_scans(np.zeros((2, 2)), target).inliers == 0  # too few points
+    with pytest.raises(ValueError, match="shape"):
+        match_scans(np.zeros((5, 3)), target)
+    # scan_points drops no-returns and non-positive ranges
+    assert scan_points(np.array([1.0, 30.0, 0.0, 2.0]), -1.0, 1.0, 30.0).shape == (2, 2)
+
+
+def test_thinning_keeps_about_one_point_per_spacing() -> None:
+    line = np.stack([np.linspace(0.0, 10.0, 1001), np.zeros(1001)], axis=1)
+    kept = thin_points(line, 0.1)
+    assert 95 <= kept.shape[0] <= 101
+    assert np.all(np.diff(kept[:, 0]) >= 0.1 - 1e-9)
+
+
+def test_descriptor_is_a_distribution_a_rotation_does_not_change() -> None:
+    p = points(raycast((0.5, 0.0, 0.0)))
+    c, s = math.cos(0.7), math.sin(0.7)
+    turned = p @ np.array([[c, s], [-s, c]])
+    assert descriptor(p).sum() == pytest.approx(1.0, abs=1e-5)
+    assert np.abs(descriptor(p) - descriptor(turned)).sum() < 1e-5
+
+
+def test_evidence_quarters_a_match_outside_the_place_and_confidence_orders() -> None:
+    from dtem.core.recognition import Match
+
+    near = Match(80, 100, 90, 0.5, 0.2, 0.1)
+    far = Match(80, 100, 90, 3.5, 0.0, 0.1)
+    turned = Match(80, 100, 90, 0.0, 0.0, 0.9)
+    assert evidence(near, 3.0, math.pi / 4) == 80
+    assert evidence(far, 3.0, math.pi / 4) == 20 == evidence(turned, 3.0, math.pi / 4)
+    assert confidence(40, 0.0, 40) == pytest.approx(0.5)
+    assert confidence(40, 1.0, 40) > confidence(40, 0.0, 40) > confidence(20, 1.0, 40)
+    assert confidence(None, 0.8, 40) == pytest.approx(0.2)  # unverified: a quarter
+
+
+def test_recognizer_verifies_only_old_receptors_and_lists_the_recent_trail() -> None:
+    rec = Recognizer(RecognitionParams(min_age=60.0))
+    room = raycast((0.0, 0.0, 0.0))
+    assert rec.step(0.0, room, [], [], created=0) == []  # nothing to verify yet
+    rec.step(10.0, raycast((3.0, 0.0, math.pi)), [], [], created=1)
+    # 30 s later: receptor 0 is in the wave but too recent, listed unverified
+    (c,) = rec.step(30.0, raycast((0.1, 0.0, 0.0)), [(0, 0.9)], [], created=None)
+    assert (c.receptor, c.verified, c.sources) == (0, False, ("recent",))
+    # 100 s later it is a revisit candidate: the appearance index finds it,
+    # the matcher confirms it with the offset
+    found = rec.step(100.0, raycast((0.3, -0.2, 0.1)), [], [], created=None)
+    best = found[0]
+    assert best.receptor == 0 and best.verified and "appearance" in best.sources
+    assert best.offset is not None and abs(best.offset[0] - 0.3) < 0.05
+    assert [c.confidence for c in found] == sorted((c.confidence for c in found), reverse=True)
+    # confirmed: the next event also follows receptor 0's successors
+    assert rec.track[0] == 0
+    assert "track" in rec.step(101.0, room, [], [], created=None)[0].sources
+
+
+def test_keyframe_budget_and_restore_checks() -> None:
+    store = KeyframeStore(4, capacity=2)
+    d = np.full(32, 1 / 32, dtype=np.float32)
+    assert store.add(0, 0.0, np.ones(4), d) and store.add(3, 1.0, np.ones(4), d)
+    assert not store.add(5, 2.0, np.ones(4), d)  # over budget: not kept
+    assert len(store) == 2 and store.row_of(3) == 1 and store.row_of(5) is None
+    arrays = store.arrays()
+    assert arrays["ranges"].dtype == np.float16
+    again = KeyframeStore.from_arrays(4, 2, arrays)
+    assert all(np.array_equal(again.arrays()[k], v) for k, v in arrays.items())
+    bad = {**arrays, "receptor": np.array([1, 1])}
+    with pytest.raises(ValueError, match="distinct"):
+        KeyframeStore.from_arrays(4, 2, bad)
+
+
+needs_data = pytest.mark.skipif(not SEATTLE.exists(), reason=f"shared data not found at {DATA}")
+
+
+@needs_data
+def test_laser_hypotheses_are_verified_sorted_and_survive_a_snapshot() -> None:
+    from dtem.tools.logs import load_scans
+
+    scans = load_scans(SEATTLE)
+    a = Learner(modality="laser")
+    for s in scans[:150]:
+        a.feed_sample(s.t, s.ranges, s.pose)
+    assert a.keyframe_count == a.stats()["receptors"] > 0
+    data = a.to_bytes()
+    assert msgpack.unpackb(data, raw=False)["version"] == 3
+    b = Learner.from_bytes(data)
+    assert b.to_bytes() == data and b.keyframe_count == a.keyframe_count
+    ua = [a.feed_sample(s.t, s.ranges, s.pose) for s in scans[150:]]
+    ub = [b.feed_sample(s.t, s.ranges, s.pose) for s in scans[150:]]
+    assert ua == ub and a.to_bytes() == b.to_bytes()
+    lists = [u.hypotheses for u in ua if u is not None and u.hypotheses]
+    verified = [h for hs in lists for h in hs if h.verified]
+    assert verified and all(h.offset is not None and 0 <= h.confidence < 1 for h in verified)
+    assert all(
+        [h.confidence for h in hs] == sorted((h.confidence for h in hs), reverse=True)
+        for hs in lists
+    )
+    # the same stream again: the same answers (no state outside the stream)
+    c = Learner(modality="laser")
+    uc = [c.feed_sample(s.t, s.ranges, s.pose) for s in scans]
+    assert uc[150:] == ua
+
+
+@needs_data
+def test_modality_without_a_verifier_behaves_as_before() -> None:
+    from dtem.tools.logs import load_scans
+
+    scans = load_scans(SEATTLE)[:120]
+    params = Params()
+    laser = params.modalities["laser"].model_copy(update={"recognition": None})
+    off = params.model_copy(update={"modalities": {**params.modalities, "laser": laser}})
+    lrn = Learner(off, modality="laser")
+    for s in scans:
+        u = lrn.feed_sample(s.t, s.ranges, s.pose)
+        if u is not None:
+            assert all(not h.verified and h.confidence == h.activity for h in u.hypotheses)
+    assert lrn.keyframe_count == 0
+    assert msgpack.unpackb(lrn.to_bytes(), raw=False)["version"] == 3
+
+
+@needs_data
+def test_damaged_keyframes_are_refused() -> None:
+    from dtem.tools.logs import load_scans
+
+    lrn = Learner(modality="laser")
+    for s in load_scans(SEATTLE)[:80]:
+        lrn.feed_sample(s.t, s.ranges, s.pose)
+    doc = msgpack.unpackb(lrn.to_bytes(), raw=False)
+    body = msgpack.unpackb(doc["body"], raw=False)
+    body["recognition"]["track"] = [10**6]
+    import zlib
+
+    doc["body"] = msgpack.packb(body, use_bin_type=True)
+    doc["crc32"] = zlib.crc32(doc["body"])
+    with pytest.raises(CorruptSnapshotError, match="tracked places"):
+        Learner.from_bytes(msgpack.packb(doc, use_bin_type=True))
