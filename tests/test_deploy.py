@@ -161,7 +161,8 @@ def test_systemd_unit(unit: Path, tmp_path: Path):
 
 
 def test_compose_file():
-    yaml = pytest.importorskip("yaml")
+    import yaml  # of the test extra: missing is a failure, not a skip
+
     doc = yaml.safe_load((DEPLOY / "compose.yaml").read_text())
     services = doc["services"]
     assert set(services) == {"zenohd", "dtem-store"}

@@ -1024,7 +1024,10 @@ def _table(report: Report) -> Iterable[str]:
 
 
 def _run(args: argparse.Namespace) -> int:
-    report = evaluate(args.log, args.events, all_scans=args.all_scans)
+    from .bags import log_source
+
+    log = log_source(args.log, args.scan_topic, args.odom_topic)
+    report = evaluate(log, args.events, all_scans=args.all_scans)
     if args.json:
         print(json.dumps(report.to_json(), indent=2))
     else:
@@ -1042,7 +1045,7 @@ def register(subparsers: Any) -> None:
         "the shared data README) beside two baselines: single-scan nearest neighbour "
         "and 10-scan sequence matching.",
     )
-    parser.add_argument("log", help="the log the events were computed from")
+    parser.add_argument("log", help="the log (or ROS bag) the events were computed from")
     parser.add_argument("--events", required=True, help="JSONL file, one event a line")
     parser.add_argument("--json", action="store_true", help="print a JSON object")
     parser.add_argument(
@@ -1050,4 +1053,7 @@ def register(subparsers: Any) -> None:
         action="store_true",
         help="query the baselines with every scan of the log, not only the events' scans",
     )
+    from .bags import add_topic_args
+
+    add_topic_args(parser)
     parser.set_defaults(func=_run)

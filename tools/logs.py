@@ -15,6 +15,10 @@ Formats (detected from the content, not the file name):
 Files may be plain, gzip, bzip2, xz or a zip holding one file; compression is
 recognised by its magic bytes.
 
+- **ROS bags** — rosbag2 (``.mcap``, ``.db3``, or their directory) and ROS 1
+  ``.bag``: their LaserScans, read by :mod:`dtem.tools.bags` (which also says
+  how to choose topics: pass a :class:`dtem.tools.bags.BagLog` as the path).
+
 Bearings follow CARMEN: the first beam is the rightmost, bearings grow
 counter-clockwise; ``FLASER`` beams span -90° … +90° (``angle_min`` /
 ``angle_max``). Sonar S1 faces forward, the others follow 15° apart around the
@@ -76,7 +80,7 @@ __all__ = [
 logger = logging.getLogger(__name__)
 
 Pose = tuple[float, float, float]
-LogFormat = Literal["carmen", "sonar-csv"]
+LogFormat = Literal["carmen", "sonar-csv", "rosbag2", "rosbag1"]
 
 SONAR_RATE = 9.0
 """Readings per second of the UCI wall-following sonar data (its README)."""
@@ -234,7 +238,8 @@ def detect_format(path: str | os.PathLike[str]) -> LogFormat:
 
     Returns
     -------
-    ``"carmen"`` (CARMEN log or g2o file) or ``"sonar-csv"``.
+    ``"carmen"`` (CARMEN log or g2o file), ``"sonar-csv"``, or ``"rosbag2"`` /
+    ``"rosbag1"`` (a ROS bag, :mod:`dtem.tools.bags`).
 
     Raises
     ------
@@ -243,6 +248,9 @@ def detect_format(path: str | os.PathLike[str]) -> LogFormat:
     LogFormatError
         The file is none of the formats this module reads.
     """
+    bag = _bag_kind(path)
+    if bag is not None:
+        return bag
     p = _as_path(path)
     for line in _read_text_lines(p):
         stripped = line.strip()
@@ -256,6 +264,12 @@ def detect_format(path: str | os.PathLike[str]) -> LogFormat:
             )
         return kind
     raise LogFormatError(f"{p}: empty file, not a log")
+
+
+def _bag_kind(path: str | os.PathLike[str]) -> Literal["rosbag2", "rosbag1"] | None:
+    from .bags import bag_kind  # rosbags is imported only when a bag is read
+
+    return bag_kind(path)
 
 
 # -- CARMEN / g2o ------------------------------------------------------------------
@@ -482,7 +496,8 @@ def read_scans(path: str | os.PathLike[str]) -> Iterator[Scan]:
     Parameters
     ----------
     path
-        A CARMEN log, g2o file or sonar CSV; plain or compressed.
+        A CARMEN log, g2o file or sonar CSV, plain or compressed; or a ROS bag
+        (a :class:`dtem.tools.bags.BagLog` to choose its topics).
 
     Yields
     ------
@@ -500,6 +515,10 @@ def read_scans(path: str | os.PathLike[str]) -> Iterator[Scan]:
     kind = detect_format(path)
     if kind == "sonar-csv":
         return read_sonar_csv(path)
+    if kind in ("rosbag2", "rosbag1"):
+        from .bags import read_bag
+
+        return read_bag(path)
     return read_carmen(path)
 
 
@@ -514,8 +533,12 @@ def count_scans(path: str | os.PathLike[str]) -> int:
     Cheap (one pass over the lines), meant for progress bars: bad lines that
     the reader would skip are still counted.
     """
+    kind = detect_format(path)
+    if kind in ("rosbag2", "rosbag1"):
+        from .bags import count_bag_scans
+
+        return count_bag_scans(path)
     p = _as_path(path)
-    kind = detect_format(p)
     if kind == "sonar-csv":
         rows = sum(1 for line in _read_text_lines(p) if line.strip() and line[0] != "#")
         return max(rows - 1, 0)

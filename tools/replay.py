@@ -1,6 +1,10 @@
 """``dtem replay``: run a real robot log through learners in this process, or
 publish it to a mesh (``--publish``).
 
+A ROS bag (rosbag2 ``.mcap`` / ``.db3`` or ROS 1 ``.bag``) is read as a log:
+its LaserScans are the scans, Odometry or /tf the poses (``--scan-topic``,
+``--odom-topic``; docs/ros2.md).
+
 In process, the log's scans are split into modalities (default: the whole
 scan as one modality, ``laser``; a sonar CSV is ``sonar``), fed with the fused
 semantics of :func:`dtem.core.fusion.run_fused`, and each event is written as
@@ -116,7 +120,11 @@ def register(sub: Any) -> None:
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("log", help="CARMEN log / g2o file / sonar CSV (gzip or zip read as is)")
+    p.add_argument(
+        "log",
+        help="CARMEN log / g2o file / sonar CSV (gzip or zip read as is), or a ROS bag "
+        "(rosbag2 directory, .mcap, .db3, ROS 1 .bag)",
+    )
     p.add_argument("--out", metavar="FILE", help="write one JSON line per event")
     p.add_argument(
         "--snapshot",
@@ -125,6 +133,9 @@ def register(sub: Any) -> None:
     )
     p.add_argument("--params", metavar="FILE", help="learner parameters (JSON); see Params")
     p.add_argument("--publish", action="store_true", help="publish the log to a mesh instead")
+    from dtem.tools.bags import add_topic_args
+
+    add_topic_args(p)
     from dtem.tools.publish import add_publish_args
 
     add_publish_args(p)
@@ -138,6 +149,10 @@ def _snapshot_path(base: str, modality: str, several: bool) -> Path:
 
 
 def run(args: argparse.Namespace) -> int:
+    from dtem.tools.bags import log_source
+
+    # a bag with chosen topics travels as a BagLog, a path every reader takes
+    args.log = log_source(args.log, args.scan_topic, args.odom_topic)
     if args.publish:
         from dtem.tools.publish import DEFAULT_MODALITIES, run_publish
 
