@@ -9,10 +9,11 @@ landmarks``: it maps labels to classes and publishes activity lists whose
 entries carry their label, from which the other nodes attach labels to their
 own receptors (``dtem locate``).
 
-Time of a landmark (``--time``): ``mesh`` (default) the newest stream time any
-node reports (so a landmark given during a replay sits in the replay's clock),
-falling back to the wall clock when no node reports one; ``now`` the wall
-clock; or a number.
+Time of a landmark (``--time``): ``mesh`` (default) the mesh's current time,
+the newest sample time any node reports in its status (so a landmark given
+during a log replay sits in the log's clock, where the laser nodes run),
+falling back to the wall clock when no node has seen a sample; ``now`` the
+wall clock; or a number.
 """
 
 from __future__ import annotations
@@ -143,9 +144,27 @@ class LandmarkClient:
         return True
 
     def mesh_time(self) -> float | None:
-        """The newest stream time any node has reported (waits one heartbeat)."""
-        self._pump(until=lambda: len(self.times) > 0, timeout=min(self.timeout, 1.0))
-        return max(self.times.values()) if self.times else None
+        """The mesh's current time: the newest sample time any node reports, in
+        its status (asked now, so no heartbeat is waited for) or its progress.
+
+        During a log replay that is the log's clock, so a landmark lands among
+        the samples it belongs to; None when no node has seen a sample yet.
+        """
+        from dtem import schemas as w
+        from dtem.core.errors import InputError
+        from dtem.mesh import keys
+
+        self._pump(until=self._q.empty, timeout=0.05)  # what came meanwhile
+        times = list(self.times.values())
+        for r in self.tp.get(keys.status(self.mesh, "*"), timeout=self.timeout):
+            if not r.ok:
+                continue
+            try:
+                st = w.decode(r.payload, (w.Status,), max_size=None)
+            except InputError:
+                continue
+            times += [t for t in (st.last_sample_t, st.t) if t is not None]
+        return max(times) if times else None
 
     def give(
         self,

@@ -63,6 +63,7 @@ def run(args: argparse.Namespace) -> int:
     import sys
 
     from dtem.core import Params
+    from dtem.mesh import keys
     from dtem.mesh.node import LearnerLike, MapperNode, NodeConfig
     from dtem.mesh.session import open_session, options_from_args
     from dtem.mesh.transport import ZenohTransport
@@ -93,21 +94,69 @@ def run(args: argparse.Namespace) -> int:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    transport = ZenohTransport(open_session(options_from_args(args)))
+    options = options_from_args(args)
+    transport = ZenohTransport(open_session(options))
     try:
         node = MapperNode(
             transport, cfg, params=params, learner_factory=factory, learner_loader=loader
         )
         node.start()
+        print(
+            f"dtem node: mesh {args.mesh}, modality {args.modality}, {endpoints(options)}, "
+            f"zid {transport.zid}; " + _map_line(node, start=True),
+            flush=True,
+        )
         while not stop.wait(0.5):
             if not node.running:
                 log.error("the learner thread ended")
                 return 1
         log.info("stopping: final snapshot")
         node.stop()
+        version = stored_version(transport, keys.maps(args.mesh, args.modality))
+        where = "no storage confirmed it" if version is None else f"stored as version {version}"
+        print(
+            f"dtem node: stopped; final snapshot written ({_map_line(node, start=False)}), {where}",
+            flush=True,
+        )
     finally:
         transport.close()
     return 0
+
+
+def _map_line(node: Any, *, start: bool) -> str:
+    st = node.learner.stats()
+    counts = f"{st['receptors']} receptors, {st['edges']} edges, {node.samples} samples"
+    if not start:
+        return counts
+    return f"restored map: {counts}" if node.restored else "new map"
+
+
+def endpoints(options: Any) -> str:
+    """Where a session listens and connects, as the flags say, for a start line."""
+    parts = []
+    if options.config:
+        parts.append(f"config {options.config}")
+    if options.listen:
+        parts.append("listen " + " ".join(options.listen))
+    if options.connect:
+        parts.append("connect " + " ".join(options.connect))
+    return ", ".join(parts) or "embedded peer (default endpoints)"
+
+
+def stored_version(transport: Any, key: str, timeout: float = 2.0) -> int | None:
+    """The newest version a storage holds of ``key`` (``?meta``), or None."""
+    import msgpack
+
+    for r in transport.get(f"{key}?meta=1", timeout=timeout):
+        if not r.ok:
+            continue
+        try:
+            meta = msgpack.unpackb(r.payload)
+        except Exception:  # zenohd's storage answers with the snapshot itself
+            continue
+        if isinstance(meta, dict) and isinstance(meta.get("version"), int):
+            return int(meta["version"])
+    return None
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -36,15 +36,50 @@ def run(args: argparse.Namespace) -> int:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    transport = ZenohTransport(open_session(options_from_args(args)))
+    from dtem.tools.node_cmd import endpoints
+
+    options = options_from_args(args)
+    held = _held(args.db)  # before the store creates the file
+    transport = ZenohTransport(open_session(options))
     try:
         store = MapStore(transport, args.db, mesh=args.mesh, keep=args.keep)
         store.start()
+        print(
+            f"dtem store: mesh {args.mesh}, {endpoints(options)}, zid {transport.zid}; "
+            f"{args.db}: {held}",
+            flush=True,
+        )
         stop.wait()
         store.stop()
+        print(
+            f"dtem store: stopped; {store.puts} snapshot(s) stored this run, {args.db}: "
+            f"{_held(args.db)}",
+            flush=True,
+        )
     finally:
         transport.close()
     return 0
+
+
+def _held(db: str) -> str:
+    """What the database holds: maps and their newest versions, or "new database"."""
+    import sqlite3
+    from pathlib import Path
+
+    if not Path(db).is_file():
+        return "new database"
+    con = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
+    try:
+        rows = con.execute(
+            "SELECT key, MAX(version) FROM maps GROUP BY key ORDER BY key"
+        ).fetchall()
+    except sqlite3.Error:
+        return "new database"
+    finally:
+        con.close()
+    if not rows:
+        return "no maps yet"
+    return f"{len(rows)} map(s): " + ", ".join(f"{k} v{v}" for k, v in rows)
 
 
 def main(argv: list[str] | None = None) -> int:
