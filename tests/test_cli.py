@@ -17,7 +17,7 @@ from dtem.mesh import keys
 HEAVY = ("numba", "rerun", "rosbags", "pydantic", "dtem.core.learner", "dtem.mesh.node")
 COMMAND_NAMES = [
     "replay", "params", "node", "store", "schemas", "eval", "landmark", "locate", "map",
-    "dashboard", "demo", "sim", "experiment",
+    "dashboard", "demo", "sim", "experiment", "ros2",
 ]  # fmt: skip
 
 

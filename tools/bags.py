@@ -75,6 +75,7 @@ __all__ = [
     "log_source",
     "odometry_message",
     "read_bag",
+    "require_rosbags",
     "scan_ranges",
     "stamp_seconds",
     "time_stamp",
@@ -160,7 +161,8 @@ def bag_kind(path: str | os.PathLike[str]) -> BagKind | None:
     return None
 
 
-def _need_rosbags() -> None:
+def require_rosbags() -> None:
+    """Raise :class:`BagError` with the install line when rosbags is missing."""
     import importlib.util
 
     if importlib.util.find_spec("rosbags") is None:
@@ -182,7 +184,7 @@ class _Bag:
     """One open bag of any kind: its topics, raw messages and a type store."""
 
     def __init__(self, path: Path, stack: ExitStack) -> None:
-        _need_rosbags()
+        require_rosbags()
         from rosbags.typesys import Stores, get_typestore
 
         kind = bag_kind(path)
@@ -662,7 +664,7 @@ def write_bag(
     ``"rosbag1"`` (a ``.bag`` file ``path``). Meant for tests and for trying
     dtem's bag input on the shared logs.
     """
-    _need_rosbags()
+    require_rosbags()
     from rosbags.typesys import Stores, get_typestore
 
     ros1 = storage == "rosbag1"

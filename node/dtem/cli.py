@@ -32,6 +32,7 @@ COMMANDS: tuple[str, ...] = (
     "dtem.tools.demo",
     "dtem.tools.sim",
     "dtem.tools.experiments",
+    "dtem.tools.ros2",
 )
 
 
