@@ -244,3 +244,43 @@ def test_a_zenoh_robot_publishing_cdr_scans_builds_the_replay_map(mesh) -> None:
     finally:
         for h in [watch, dtem_sub, prog_sub, *ros_subs]:
             h.undeclare()
+
+
+@pytest.mark.mesh
+@pytest.mark.timeout(120)
+def test_play_publishes_a_bag_as_a_robot_would(mesh, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    from dtem.cli import main
+
+    if not SEATTLE.exists():
+        pytest.skip(f"shared data not found at {DATA}")
+    scans = load_scans(SEATTLE)[:20]
+    bag = tmp_path / "s.bag"
+    bags.write_bag(bag, scans, storage="rosbag1")
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    got: queue.SimpleQueue[tuple[str, bytes, bytes]] = queue.SimpleQueue()
+    session = mesh.transport.session
+    scan_key = f"0/scan/sensor_msgs::msg::dds_::LaserScan_/{ts.hash_rihs01(bags.LASER_SCAN)}"
+    odom_key = f"0/odom/nav_msgs::msg::dds_::Odometry_/{ts.hash_rihs01(bags.ODOMETRY)}"
+    subs = [
+        session.declare_subscriber(
+            k, lambda s: got.put((str(s.key_expr), s.payload.to_bytes(), s.attachment.to_bytes()))
+        )
+        for k in (scan_key, odom_key)
+    ]
+    try:
+        argv = ["ros2", "play", str(bag), "--rate", "0", "--connect", mesh.endpoint]
+        assert main(argv) == 0
+        msgs = [got.get(timeout=10) for _ in range(2 * len(scans))]
+    finally:
+        for h in subs:
+            h.undeclare()
+    received = [m for m in msgs if m[0] == scan_key]
+    assert len(received) == len(scans)
+    for k, ((_, payload, att), s) in enumerate(zip(received, scans, strict=True)):
+        msg = ts.deserialize_cdr(payload, bags.LASER_SCAN)
+        assert bags.stamp_seconds(msg.header.stamp) == s.t
+        assert msg.ranges.tolist() == s.ranges.astype("float32").tolist()
+        seq, stamp, gid = ros2.parse_attachment(att)
+        assert (seq, stamp, len(gid)) == (k + 1, round(s.t * 1e9), 16)
+    odoms = [ts.deserialize_cdr(p, bags.ODOMETRY) for k, p, _ in msgs if k == odom_key]
+    assert [o.pose.pose.position.x for o in odoms] == [s.pose[0] for s in scans]  # type: ignore[index]

@@ -30,6 +30,10 @@ The bridge joins that Zenoh network (by default the ROS router at
 - it watches the ROS graph's tokens and logs the publishers of its topics,
   warning when one announces another definition (type hash) of the type.
 
+``dtem ros2 play LOG`` is the other side, for trying this without a robot:
+it publishes the scans of a bag or log as LaserScan and Odometry on rmw_zenoh
+keys, paced by their stamps, like ``ros2 bag play`` of those two topics.
+
 Samples whose type hash is neither the expected one nor ``TypeHashNotSupported``
 (Humble's rmw_zenoh), or that do not decode, are dropped, logged and counted
 (:attr:`Ros2Bridge.counts`); the bridge keeps running.
@@ -304,9 +308,27 @@ class _RosPublisher:
         self._gid = hashlib.sha256(token.encode()).digest()[:16]  # stable, unique per entity
         self._seq = 0
 
-    def put(self, payload: bytes) -> None:
+    def put(self, payload: bytes, stamp_ns: int | None = None) -> None:
+        """Publish with rmw_zenoh's attachment (source time: ``stamp_ns`` or now)."""
         self._seq += 1
-        self._pub.put(payload, attachment=attachment(self._seq, time.time_ns(), self._gid))
+        when = time.time_ns() if stamp_ns is None else stamp_ns
+        self._pub.put(payload, attachment=attachment(self._seq, when, self._gid))
+
+    def wait_matching(self, timeout: float) -> bool:
+        """Wait until a subscriber matches (a matching listener, no polling)."""
+        found = threading.Event()
+
+        def on_status(st: Any) -> None:
+            if st.matching:
+                found.set()
+
+        listener: Any = self._pub.declare_matching_listener(on_status)
+        try:
+            return bool(getattr(self._pub.matching_status, "matching", False)) or found.wait(
+                timeout
+            )
+        finally:
+            listener.undeclare()
 
     def close(self) -> None:
         self._tok.undeclare()
@@ -604,22 +626,46 @@ def register(subparsers: Any) -> None:
     add_zenoh_args(b)
     b.set_defaults(func=run_bridge)
 
+    pl: argparse.ArgumentParser = sub.add_parser(
+        "play",
+        help="publish a bag's or log's scans as a ROS 2 robot would (/scan, /odom over rmw_zenoh)",
+        description="Publish the scans of a bag or log (LaserScan on --scan, their poses as "
+        "Odometry on --odom) on rmw_zenoh keys with liveliness tokens, paced by their "
+        "stamps: a robot stand-in to try the bridge without ROS. Without --connect/--config "
+        f"it connects to {DEFAULT_ROUTER}.",
+    )
+    pl.add_argument("log", help="a ROS bag, CARMEN log, g2o file or sonar CSV")
+    pl.add_argument("--scan", default="/scan", metavar="TOPIC", help="LaserScan topic (/scan)")
+    pl.add_argument("--odom", default="/odom", metavar="TOPIC", help="Odometry topic (/odom)")
+    pl.add_argument("--domain", type=int, default=0, metavar="ID", help="ROS_DOMAIN_ID (0)")
+    pl.add_argument("--node", default="dtem_play", help="ROS node name (default dtem_play)")
+    pl.add_argument(
+        "--rate", type=float, default=1.0, metavar="R", help="multiple of real time (default 1)"
+    )
+    pl.add_argument("--limit", type=int, metavar="N", help="scans to publish (default all)")
+    pl.add_argument(
+        "--wait", type=float, default=10.0, metavar="S",
+        help="how long to wait for a subscriber of the scan topic (default 10)",
+    )  # fmt: skip
+    pl.add_argument("--distro", choices=_DISTROS, default="jazzy")
+    from .bags import add_topic_args
+
+    add_topic_args(pl)
+    add_zenoh_args(pl)
+    pl.set_defaults(func=run_play)
+
 
 def run_bridge(args: argparse.Namespace) -> int:
     import signal
 
     from dtem.tools.node_cmd import endpoints
 
-    from dtem.mesh.session import open_session, options_from_args
+    from dtem.mesh.session import open_session
 
     from .bags import require_rosbags
 
     require_rosbags()
-    options = options_from_args(args)
-    if not (options.connect or options.config):
-        from dataclasses import replace
-
-        options = replace(options, connect=(DEFAULT_ROUTER,))
+    options = _router_options(args)
     cfg = BridgeConfig(
         mesh=args.mesh,
         modality=args.modality,
@@ -653,6 +699,114 @@ def run_bridge(args: argparse.Namespace) -> int:
         print(f"dtem ros2 bridge: stopped; {counts}", flush=True)
     finally:
         session.close()
+    return 0
+
+
+def _router_options(args: argparse.Namespace) -> Any:
+    from dataclasses import replace
+
+    from dtem.mesh.session import options_from_args
+
+    options = options_from_args(args)
+    if not (options.connect or options.config):
+        options = replace(options, connect=(DEFAULT_ROUTER,))
+    return options
+
+
+def play(
+    session: Any,
+    scans: Any,
+    *,
+    scan: str = "/scan",
+    odom: str | None = "/odom",
+    domain: int = 0,
+    node: str = "dtem_play",
+    rate: float | None = 1.0,
+    distro: str = "jazzy",
+    wait: float = 10.0,
+) -> int:
+    """Publish ``scans`` (:class:`~dtem.tools.logs.Scan`) as LaserScan and Odometry
+    on rmw_zenoh keys, paced at ``rate`` × their stamps (None: at once); returns
+    the scans published. Waits up to ``wait`` seconds for a subscriber of the
+    scan topic first (a matching listener, no sleep).
+
+    Raises
+    ------
+    Ros2Error
+        No subscriber of the scan topic came in time.
+    """
+    from .bags import LASER_SCAN, ODOMETRY, laser_scan_message, odometry_message, time_stamp
+
+    ts = typestore(distro)
+    zid = str(session.zid())
+    tokens = [session.liveliness().declare_token(node_token(domain, zid, 0, node))]
+    pubs: dict[str, _RosPublisher] = {}
+    topics = [("scan", scan, LASER_SCAN)] + ([("odom", odom, ODOMETRY)] if odom else [])
+    try:
+        for eid, (kind, topic, msgtype) in enumerate(topics, 1):
+            h = type_hash(msgtype, distro)
+            pubs[kind] = _RosPublisher(
+                session,
+                topic_key(domain, topic, msgtype, h),
+                entity_token(domain, zid, 0, eid, "MP", node, topic, msgtype, h),
+            )
+        if not pubs["scan"].wait_matching(wait):
+            raise Ros2Error(f"no subscriber of {scan} on domain {domain} within {wait:g} s")
+        t0: tuple[float, float] | None = None
+        n = 0
+        for s in scans:
+            if rate is not None:
+                now = time.monotonic()
+                if t0 is None:
+                    t0 = (s.t, now)
+                due = t0[1] + (s.t - t0[0]) / rate
+                if due > now:
+                    time.sleep(due - now)  # pacing to the log's clock
+            sec, ns = time_stamp(s.t)
+            stamp = sec * 1_000_000_000 + ns
+            if "odom" in pubs and s.pose is not None:
+                msg = odometry_message(ts, s.t, s.pose)
+                pubs["odom"].put(bytes(ts.serialize_cdr(msg, ODOMETRY)), stamp)
+            msg = laser_scan_message(ts, s)
+            pubs["scan"].put(bytes(ts.serialize_cdr(msg, LASER_SCAN)), stamp)
+            n += 1
+        return n
+    finally:
+        for p in pubs.values():
+            p.close()
+        for t in tokens:
+            t.undeclare()
+
+
+def run_play(args: argparse.Namespace) -> int:
+    import itertools
+
+    from dtem.mesh.session import open_session
+
+    from .bags import log_source
+    from .logs import read_scans
+
+    options = _router_options(args)
+    scans = read_scans(log_source(args.log, args.scan_topic, args.odom_topic))
+    if args.limit is not None:
+        scans = itertools.islice(scans, args.limit)
+    session: Any = open_session(options)
+    try:
+        n = play(
+            session,
+            scans,
+            scan=args.scan,
+            odom=args.odom or None,
+            domain=args.domain,
+            node=args.node,
+            rate=args.rate if args.rate > 0 else None,
+            distro=args.distro,
+            wait=args.wait,
+        )
+    finally:
+        session.close()
+    print(f"dtem ros2 play: {n} scans published on {args.scan}" + (
+        f" and {args.odom}" if args.odom else ""))  # fmt: skip
     return 0
 
 
