@@ -44,7 +44,7 @@ def test_help_answers_in_well_under_half_a_second() -> None:
     best = {}
     for args in ([], ["replay"], ["node"]):
         times = []
-        for _ in range(3):  # the best of three: the machine is shared
+        for _ in range(5):  # the best of five: the machine is shared
             t0 = time.perf_counter()
             subprocess.run([*cmd, *args, "--help"], check=True, capture_output=True, timeout=60)
             times.append(time.perf_counter() - t0)
