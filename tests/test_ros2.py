@@ -181,6 +181,7 @@ def test_a_zenoh_robot_publishing_cdr_scans_builds_the_replay_map(mesh) -> None:
             f"0/scan/{ros2.dds_type_name(bags.LASER_SCAN)}/RIHS01_{'0' * 64}"
         )
         bad.put(bytes(ts.serialize_cdr(bags.laser_scan_message(ts, scans[0]), bags.LASER_SCAN)))
+        pubs["scan"].put(b"\x00\x01\x00\x00 not a LaserScan")  # and so is one that is no CDR
         for seq, s in enumerate(scans):
             stamp = round(s.t * 1e9)
             odom = bags.odometry_message(ts, s.t, s.pose)  # type: ignore[arg-type]
@@ -239,7 +240,8 @@ def test_a_zenoh_robot_publishing_cdr_scans_builds_the_replay_map(mesh) -> None:
         assert mesh.stop(bridge) == 0
         log = mesh.log_of(bridge)
         assert "dtem ros2 bridge: stopped;" in log
-        assert f"samples {len(scans)}" in log and "rejected:type_hash 1" in log
+        assert f"samples {len(scans)}" in log and f", scans {len(scans)}" in log
+        assert "rejected:bad_cdr 1" in log and "rejected:type_hash 1" in log
         assert "/scan is published by node robot" in log
     finally:
         for h in [watch, dtem_sub, prog_sub, *ros_subs]:
