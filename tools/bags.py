@@ -48,7 +48,7 @@ import bisect
 import logging
 import math
 import os
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Generator, Iterable, Iterator, Sequence
 from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
@@ -253,7 +253,7 @@ class _Bag:
                     f"definition (hash {digest}, expected {have})"
                 )
 
-    def messages(self, topics: Sequence[_Topic]) -> Iterator[tuple[str, int, Any]]:
+    def messages(self, topics: Sequence[_Topic]) -> Generator[tuple[str, int, Any], None, None]:
         """``(topic, bag time in ns, decoded message)`` in bag time order."""
         conns = [c for t in topics for c in t.connections]
         if not conns:
@@ -265,7 +265,7 @@ class _Bag:
                 else:
                     msg = self.typestore.deserialize_cdr(raw, conn.msgtype)
                 yield conn.topic, int(timestamp), msg
-        except (LogFormatError, GeneratorExit):
+        except LogFormatError:
             raise
         except Exception as exc:  # rosbags' reader and serde errors
             raise BagError(f"{self.path}: damaged bag: {exc}") from exc
@@ -484,9 +484,13 @@ def _pose_stream(
 
 
 def _first_frame(bag: _Bag, topic: _Topic) -> str | None:
-    for _, _, msg in bag.messages([topic]):
-        return str(msg.header.frame_id)
-    return None
+    messages = bag.messages([topic])
+    try:
+        for _, _, msg in messages:
+            return str(msg.header.frame_id)
+        return None
+    finally:
+        messages.close()  # the reader's cursor, now
 
 
 def _bag_scans(path: Path, scan_topic: str | None, odom_topic: str | None) -> Iterator[Scan]:
