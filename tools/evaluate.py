@@ -1129,8 +1129,11 @@ def _table(report: Report) -> Iterable[str]:
 
 
 def _run(args: argparse.Namespace) -> int:
+    from .bags import log_source
+
+    log = log_source(args.log, args.scan_topic, args.odom_topic)
     report = evaluate(
-        args.log,
+        log,
         args.events,
         queries=args.queries,
         all_scans=args.all_scans,
@@ -1150,10 +1153,11 @@ def register(subparsers: Any) -> None:
         "eval",
         help="score revisit recognition of an events file against a log, with baselines",
         description="Score dtem's events against the log they came from (convention of "
-        "the shared data README) beside two baselines: single-scan nearest neighbour "
-        "and 10-scan sequence matching.",
+        "the shared data README) beside three baselines: single-scan nearest neighbour, "
+        "10-scan sequence matching, and the nearest neighbour's top K verified by "
+        "dtem's scan matcher (the standard two-step pipeline).",
     )
-    parser.add_argument("log", help="the log the events were computed from")
+    parser.add_argument("log", help="the log (or ROS bag) the events were computed from")
     parser.add_argument("--events", required=True, help="JSONL file, one event a line")
     parser.add_argument("--json", action="store_true", help="print a JSON object")
     parser.add_argument(
@@ -1176,4 +1180,7 @@ def register(subparsers: Any) -> None:
         action="store_true",
         help="with --queries events: query the baselines with every scan of the log",
     )
+    from .bags import add_topic_args
+
+    add_topic_args(parser)
     parser.set_defaults(func=_run)
