@@ -166,6 +166,21 @@ class LandmarkClient:
             times += [t for t in (st.last_sample_t, st.t) if t is not None]
         return max(times) if times else None
 
+    def known_labels(self) -> set[str]:
+        """The labels the landmark node has learned (its status, asked now)."""
+        from dtem import schemas as w
+        from dtem.core.errors import InputError
+        from dtem.mesh import keys
+
+        out: set[str] = set()
+        for r in self.tp.get(keys.status(self.mesh, self.modality), timeout=self.timeout):
+            if r.ok:
+                try:
+                    out |= set(w.decode(r.payload, (w.Status,), max_size=None).labels)
+                except InputError:
+                    continue
+        return out
+
     def give(
         self,
         label: str,
@@ -185,6 +200,7 @@ class LandmarkClient:
             tf = time.time()
         else:
             tf = float(t)
+        known = wait and label in self.known_labels()
         before, rej_before = self.samples or 0, self.rejected
         self.lists.clear()
         self._pub.put(w.encode(w.Landmark(t=tf, label=label, pose=pose)))
@@ -201,8 +217,9 @@ class LandmarkClient:
             if lst.t == tf:
                 acts = [h.activity for h in lst.hypotheses if h.label == label]
                 act = max(acts) if acts else None
-        # a label is recognised when one of its receptors is active enough to fire
-        recognised = act is not None and act >= 0.5
+        # recognised: a label the node knew, one of whose receptors is active
+        # enough to fire (the list after an input always leads with its label)
+        recognised = known and act is not None and act >= 0.5
         return GiveResult(label, tf, True, rejected, recognised, act)
 
     def _rejection_reasons(self) -> dict[str, int]:

@@ -391,6 +391,31 @@ class Learner:
             e = int(st.ei[g.EI_NEXT_IN, e])
         return sorted(out, key=lambda c: -c[2])
 
+    def seq_of(self, receptor: int) -> int:
+        """The sequence id of local receptor ``receptor``."""
+        if not 0 <= receptor < len(self._local_at):
+            raise InvalidRemoteError(f"no local receptor {receptor}")
+        return int(self._g.ri[g.RI_SEQ, self._local_at[receptor]])
+
+    def place_receptors(self, receptor: int, within: float) -> list[int]:
+        """Local receptor ``receptor`` and those created within ``within``
+        seconds of it, nearest in time first (ties: the earlier): the
+        receptors that stand for the same stretch of the robot's path. Only
+        ``receptor`` itself where creation times are unknown (a modality
+        without keyframes, or receptors older than them)."""
+        rec = self._recognizer
+        born = None if rec is None else rec.born
+        if born is None or not 0 <= receptor < born.size or not born[receptor] == born[receptor]:
+            return [receptor]
+        t0 = float(born[receptor])
+        near: list[tuple[float, int]] = []
+        for step in (-1, 1):  # ids are in creation order: walk out both ways
+            r = receptor + step
+            while 0 <= r < born.size and abs(float(born[r]) - t0) <= within:
+                near.append((abs(float(born[r]) - t0), r))
+                r += step
+        return [receptor, *(r for _, r in sorted(near))]
+
     def reserve(self, events: int) -> None:
         """Make room for ``events`` more events, so that storage does not grow
         while they run. Growth doubles the map's arrays and copies them (at 1M

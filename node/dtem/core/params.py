@@ -90,7 +90,7 @@ class RecognitionParams(_Frozen):
         "revisit candidates: the robot's own recent trail is no recognition "
         "(the revisit definition of the shared data README)",
     )
-    appearance: int = Field(5, ge=0, le=256, description="candidates from the appearance index")
+    appearance: int = Field(10, ge=0, le=256, description="candidates from the appearance index")
     track: int = Field(5, ge=0, le=64, description="receptors followed after a confirmed place")
     cluster_members: int = Field(
         4, ge=0, le=256, description="candidates from the event's and the nearest clusters"
@@ -98,7 +98,7 @@ class RecognitionParams(_Frozen):
     inlier: float = Field(0.1, gt=0.0, description="a matched point lies this close (m)")
     spacing: float = Field(0.1, gt=0.0, description="the scan is thinned to this spacing (m)")
     confirm: int = Field(
-        40, ge=1, description="inliers (≈ decimetres of matched structure) that confirm a place"
+        20, ge=1, description="inliers (≈ decimetres of matched structure) that confirm a place"
     )
     place_radius: float = Field(
         3.0, gt=0.0, description="a scan aligned further (m) from a keyframe is not at its place"

@@ -511,6 +511,17 @@ class ReferenceLearner:
             return None
         return g.imagine()
 
+    def seq_of(self, receptor: int) -> int:
+        """The sequence id of local receptor ``receptor``."""
+        local = [r for r in self._graph.receptors if r.mod < 0]
+        if not 0 <= receptor < len(local):
+            raise InvalidRemoteError(f"no local receptor {receptor}")
+        return local[receptor].seq_id
+
+    def place_receptors(self, receptor: int, within: float) -> list[int]:
+        """Only ``receptor``: the reference keeps no creation times (no keyframes)."""
+        return [receptor]
+
     def cross_inputs(self, receptor: int) -> list[tuple[str, int, float]]:
         """Cross edges into local receptor ``receptor``: (modality, remote id, ω)."""
         mods = sorted(self._remote_index, key=self._remote_index.__getitem__)

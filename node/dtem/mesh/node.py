@@ -74,6 +74,8 @@ class LearnerLike(Protocol):
     def next_anticipation(self) -> float | None: ...
     def to_bytes(self) -> bytes: ...
     def stats(self) -> dict[str, int]: ...
+    def place_receptors(self, receptor: int, within: float) -> list[int]: ...
+    def seq_of(self, receptor: int) -> int: ...
     def to_graphml(self) -> str: ...
     def to_json(self) -> dict[str, Any]: ...
     def cross_inputs(self, receptor: int) -> list[tuple[str, int, float]]: ...
@@ -100,6 +102,10 @@ class NodeConfig:
     (reason ``overload``)."""
     progress_every: int = 512
     """Publish progress at least every this many processed inputs under load."""
+    landmark_reach: float = 20.0
+    """A landmark label names the receptors created within this many seconds
+    of the one its cross edge goes into (the same stretch of path): one input
+    labels a place, not one receptor (docs/experiments.md, experiment 5)."""
 
 
 class _Kind(enum.IntEnum):
@@ -300,17 +306,20 @@ class MapperNode:
 
     def landmark_of(self, receptor: int) -> tuple[str, float] | None:
         """The strongest landmark label associated with own receptor ``receptor``
-        through cross edges, with the edge weight ω (ALGORITHM §6); None if none."""
+        through cross edges, with the edge weight ω (ALGORITHM §6), or else
+        with the nearest in time of the receptors created within
+        ``landmark_reach`` seconds of it; None if none."""
         if not self.remote_labels:
             return None
-        try:
-            inputs = self.learner.cross_inputs(receptor)
-        except InputError:
-            return None
-        for mod, rid, omega in inputs:  # strongest first
-            label = self.remote_labels.get(mod, {}).get(rid)
-            if label is not None:
-                return label, omega
+        for r in self.learner.place_receptors(receptor, self.cfg.landmark_reach):
+            try:
+                inputs = self.learner.cross_inputs(r)
+            except InputError:
+                return None
+            for mod, rid, omega in inputs:  # strongest first
+                label = self.remote_labels.get(mod, {}).get(rid)
+                if label is not None:
+                    return label, omega
         return None
 
     # ----------------------------------------------------------------- the loop
@@ -508,6 +517,7 @@ class MapperNode:
                 self.labels.setdefault(msg.label, cls)  # only once the learner took it
                 if u.created is not None:
                     self._rec_label[u.created] = msg.label
+                u = self._led_by_label(u, msg.label)
         except InputError as exc:
             self._reject(exc.reason, str(exc), keys.samples(self.cfg.mesh, self.cfg.modality))
             self._done_input(getattr(msg, "seq", None))
@@ -520,6 +530,26 @@ class MapperNode:
         self._done_input(getattr(msg, "seq", None))
         if self.cfg.clock == "receipt":
             self._anticipate()
+
+    def _led_by_label(self, u: Update, label: str) -> Update:
+        """The list after a landmark input, led by a receptor of its label.
+
+        A typed-in landmark is certain, but the learner lists only receptors
+        that were already active: the first input of a label (the receptor
+        it creates) would name nothing, and other nodes could attach that
+        label only from its second input on (docs/experiments.md,
+        experiment 5). So the receptor it created, or else the newest of its
+        label, leads the list with activity 1 unless the list holds one."""
+        if any(self._rec_label.get(h.id) == label for h in u.hypotheses):
+            return u
+        own = [r for r, lab in self._rec_label.items() if lab == label]
+        if not own:
+            return u
+        r = u.created if u.created is not None else max(own)
+        lead = Hypothesis(r, self.learner.seq_of(r), 1.0, None, 1, 1.0)
+        others = tuple(h for h in u.hypotheses if h.id != r)
+        m_pub = self.learner.params.m_pub
+        return u._replace(hypotheses=(lead, *others)[:m_pub])
 
     def _done_input(self, seq: int | None) -> None:
         if seq is not None:
