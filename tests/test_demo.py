@@ -67,7 +67,11 @@ def test_demo_on_a_shortened_log(tmp_path):
         assert mods[m]["cross_edges"] > 0
     names = [r["name"] for r in res["results"]]
     assert names == [
-        "dtem[laser]", "dtem[laser_right]", "nearest-neighbour", "sequence-10", "nn-top5+verify"
+        "dtem[laser]",
+        "dtem[laser_right]",
+        "nearest-neighbour",
+        "sequence-10",
+        "nn-top5+verify",
     ]
     for r in res["results"]:
         assert {"auc_pr", "r_at_99p", "answered", "revisits"} <= set(r)

@@ -60,10 +60,10 @@ def test_defaults_beat_the_baselines(log: Path) -> None:
 
 
 def _unverified(**changes: Any) -> Params:
-    """Params with the laser's verification off: the kernels' own answers."""
-    p = Params(**changes)
-    laser = p.modalities["laser"].model_copy(update={"recognition": None})
-    return p.model_copy(update={"modalities": {**p.modalities, "laser": laser}})
+    """Params with verification off: the map's own answers."""
+    from dtem.tools.results import unverified
+
+    return unverified(Params(**changes))  # type: ignore[no-any-return]
 
 
 @pytest.mark.slow

@@ -1019,9 +1019,7 @@ def baseline_scores(
     ``sequence_length``).
     """
     truth = truth or ground_truth(scans)
-    matches = baseline_matches(
-        scans, query_idx, sequence_length=sequence_length, verify_k=verify_k
-    )
+    matches = baseline_matches(scans, query_idx, sequence_length=sequence_length, verify_k=verify_k)
     out: dict[str, Scores] = {}
     revisit: np.ndarray | None = None
     for name, m in matches.items():

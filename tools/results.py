@@ -4,8 +4,8 @@
 ``../shared/data`` (freiburg-079, intel, aces, seattle, the sonar file):
 ``dtem replay`` in process with the default parameters, then ``dtem eval``'s
 scoring (every scan a query, dtem and the three baselines), and once more
-with the wider temporal tolerance measured in ``docs/results.md``
-(``TOLERANT``). It writes ``OUT/results-table.md`` (the table that
+with verification off (``unverified``: the map's own answers, as before
+docs/algorithm.md change 6). It writes ``OUT/results-table.md`` (the table that
 ``docs/results.md`` quotes) and ``OUT/img/pr-<log>.png`` (precision-recall
 curves of dtem and both baselines). Deterministic; a few minutes on two cores.
 """
@@ -29,8 +29,13 @@ LOGS = {
     "seattle": DATA / "carmen" / "seattle-corrected.log.gz",
     "sonar": DATA / "sonar" / "wall-following-24.csv",
 }
-TOLERANT = {"sigma_0": 1.0, "sigma_min": 0.5, "p_max": 0.2}
-"""Graph tolerances that measured better on the logs (docs/results.md)."""
+
+
+def unverified(params: Any) -> Any:
+    """``params`` with every modality's verification off: the map's own answers
+    (what dtem answered before docs/algorithm.md change 6; the map is the same)."""
+    mods = {m: mp.model_copy(update={"recognition": None}) for m, mp in params.modalities.items()}
+    return params.model_copy(update={"modalities": mods})
 
 
 def _events(modality: str, updates: list[Any]) -> list[Any]:
@@ -145,14 +150,17 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     out = Path(args.out)
     (out / "img").mkdir(parents=True, exist_ok=True)
-    runs = {"defaults": Params(), "tolerant": Params(**TOLERANT)}
+    runs = {"defaults": Params(), "unverified": unverified(Params())}
     results: dict[str, dict[str, dict[str, Any]]] = {}
     for log in args.logs.split(","):
         path = LOGS[log]
         if not path.exists():
             print(f"{log}: {path} missing, skipped", file=sys.stderr)
             continue
-        results[log] = {label: run_log(path, p) for label, p in runs.items()}
+        # the baselines do not depend on dtem's parameters: scored once
+        results[log] = {
+            label: run_log(path, p, baselines=label == "defaults") for label, p in runs.items()
+        }
         plot(log, results[log], out / "img" / f"pr-{log}.png")
         for label, r in results[log].items():
             d = r["scores"][0]

@@ -49,7 +49,9 @@ def score(log: str, setting: dict[str, Any]) -> dict[str, float]:
     rec = laser.recognition.model_copy(update=setting)
     modalities = {**p.modalities, "laser": laser.model_copy(update={"recognition": rec})}
     path = CARMEN / f"{log}-corrected.log.gz"
-    _, updates = replay(path, modalities=["laser"], params=p.model_copy(update={"modalities": modalities}))
+    _, updates = replay(
+        path, modalities=["laser"], params=p.model_copy(update={"modalities": modalities})
+    )
     events = [
         ev.Event(
             t=u.t,
@@ -96,10 +98,13 @@ def main() -> int:
         others = [x for x in logs if x != log]
 
         def mean_others(row: dict[str, Any], others: list[str] = others) -> float:
-            return sum(row[x]["auc_pr"] for x in others) / len(others)
+            return float(sum(row[x]["auc_pr"] for x in others)) / len(others)
+
+        def own(row: dict[str, Any], log: str = log) -> float:
+            return float(row[log]["auc_pr"])
 
         chosen = max(table, key=mean_others)
-        tuned = max(table, key=lambda row, log=log: row[log]["auc_pr"])
+        tuned = max(table, key=own)
         loo[log] = {
             "leave_one_out": {"setting": chosen["setting"], **chosen[log]},
             "tuned": {"setting": tuned["setting"], **tuned[log]},

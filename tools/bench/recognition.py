@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import socket
 import subprocess
@@ -172,7 +171,11 @@ def main() -> int:
     ap.add_argument("--node", action="store_true", help="also feed a real node over Zenoh")
     args = ap.parse_args()
     out: dict[str, Any] = {
-        "machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0]},
+        "machine": {
+            "cpus": os.cpu_count(),
+            "python": sys.version.split()[0],
+            "load_average_at_start": [round(x, 2) for x in os.getloadavg()],
+        },
         "logs": {},
     }
     # warm the kernels (numba's cache makes this quick after the first run)
@@ -183,12 +186,17 @@ def main() -> int:
         scans, queries = d.pop("_scans"), d.pop("_event_scans")
         b = run_baseline(scans, queries)
         ratio = d["verify_per_event"]["p50_ms"] / max(b["verify_per_query"]["p50_ms"], 1e-9)
-        entry: dict[str, Any] = {"dtem": d, "baseline": b, "p50_ratio_dtem_over_baseline": round(ratio, 2)}
+        entry: dict[str, Any] = {
+            "dtem": d,
+            "baseline": b,
+            "p50_ratio_dtem_over_baseline": round(ratio, 2),
+        }
         if args.node:
             entry["node"] = run_node(log)
         out["logs"][name] = entry
         print(f"{name}: done", file=sys.stderr)
-    print(json.dumps(out, indent=2, default=lambda x: x if not isinstance(x, float) or math.isfinite(x) else None))
+    out["machine"]["load_average_at_end"] = [round(x, 2) for x in os.getloadavg()]
+    print(json.dumps(out, indent=2))
     return 0
 
 

@@ -124,7 +124,7 @@ class Learner:
                 )
             )
         v = u.values()
-        return Update.of((*v[:4], tuple(hyps), *v[5:]))  # type: ignore[arg-type]
+        return Update.of((*v[:4], tuple(hyps), *v[5:]))
 
     def _cluster_members(self, y: np.ndarray, k: int, want: int) -> list[int]:
         """Local ids of up to ``want`` receptors of class ``k`` and then of the
@@ -405,7 +405,7 @@ class Learner:
         without keyframes, or receptors older than them)."""
         rec = self._recognizer
         born = None if rec is None else rec.born
-        if born is None or not 0 <= receptor < born.size or not born[receptor] == born[receptor]:
+        if born is None or not 0 <= receptor < born.size or np.isnan(born[receptor]):
             return [receptor]
         t0 = float(born[receptor])
         near: list[tuple[float, int]] = []

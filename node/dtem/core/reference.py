@@ -231,7 +231,8 @@ class _Graph:
                 scored.append((-alpha, r.index, r))
         scored.sort(key=lambda x: (x[0], x[1]))
         return tuple(
-            Hypothesis(r.id, r.seq_id, -na, r.pose, r.sensors, -na) for na, _, r in scored[: p.m_pub]
+            Hypothesis(r.id, r.seq_id, -na, r.pose, r.sensors, -na)
+            for na, _, r in scored[: p.m_pub]
         )
 
     def _insert_act(self, r: _Receptor) -> None:
@@ -338,7 +339,8 @@ class _Graph:
         self.last_t = t
         self._schedule()
         hyps = tuple(
-            Hypothesis(r.id, r.seq_id, r.alpha, r.pose, r.sensors, r.alpha) for r in self.act[: p.m_pub]
+            Hypothesis(r.id, r.seq_id, r.alpha, r.pose, r.sensors, r.alpha)
+            for r in self.act[: p.m_pub]
         )
         return Update(
             t=t,

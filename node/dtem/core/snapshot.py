@@ -237,9 +237,7 @@ def _restore_recognition(lrn: Learner, saved: Any) -> None:
         kf = {k: _unarr(v, f"keyframes.{k}") for k, v in saved["keyframes"].items()}
         if kf["receptor"].size and int(kf["receptor"].max()) >= nlocal:
             raise CorruptSnapshotError("snapshot keyframes name receptors the map lacks")
-        rec.keyframes = KeyframeStore.from_arrays(
-            int(saved["beams"]), rec.p.max_keyframes, kf
-        )
+        rec.keyframes = KeyframeStore.from_arrays(int(saved["beams"]), rec.p.max_keyframes, kf)
 
 
 def _check_links(st: g.GraphStore, nrec: int, hwm: int) -> None:

@@ -132,7 +132,10 @@ class KeyframeStore:
         """Rows of the ``want`` keyframes created before ``before`` nearest in appearance."""
         if want <= 0 or self.n == 0:
             return np.zeros(0, dtype=np.int64)
-        return _nearest_descriptors(self.desc, self.n, self.t, before, desc, want)  # type: ignore[no-any-return]
+        rows: NDArray[np.int64] = _nearest_descriptors(
+            self.desc, self.n, self.t, before, desc, want
+        )
+        return rows
 
     def _grow(self, cap: int) -> None:
         def grown(a: np.ndarray) -> np.ndarray:

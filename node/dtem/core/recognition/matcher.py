@@ -46,7 +46,10 @@ class MatcherSettings(NamedTuple):
     spacing: float = 0.1
     """The target is thinned to this spacing (m) to count its side of the overlap."""
     coarse_iterations: int = 4
-    iterations: int = 20
+    iterations: int = 12
+    refine_from: float = 0.0
+    """The best guess is refined only if at least this share of the sparse
+    query are inliers after the coarse stage."""
 
 
 class Match(NamedTuple):
@@ -64,9 +67,7 @@ class Match(NamedTuple):
     dtheta: float
 
 
-def scan_points(
-    ranges: F64, angle_min: float, angle_max: float, max_range: float
-) -> F64:
+def scan_points(ranges: F64, angle_min: float, angle_max: float, max_range: float) -> F64:
     """Beam endpoints ``(k, 2)`` (x forward, y left) of the valid ranges
     (``0 < r < max_range``; a range at the maximum is no return)."""
     n = ranges.shape[0]
@@ -144,8 +145,8 @@ def _nearest(
 ) -> tuple[int, float]:  # fmt: skip
     """The target point nearest to ``(px, py)`` within ``reach`` (≤ ``cell``):
     ``(index, squared distance)``, index -1 if none."""
-    cx = int(math.floor((px - origin[0]) / cell))
-    cy = int(math.floor((py - origin[1]) / cell))
+    cx = math.floor((px - origin[0]) / cell)
+    cy = math.floor((py - origin[1]) / cell)
     best, best_d = -1, reach * reach
     for gy in range(max(cy - 1, 0), min(cy + 2, ny)):
         for gx in range(max(cx - 1, 0), min(cx + 2, nx)):
@@ -221,19 +222,13 @@ def _icp(
             break
         b0, b1, b2 = -g0, -g1, -g2
         d0 = (
-            b0 * (h11 * h22 - h12 * h12)
-            - h01 * (b1 * h22 - h12 * b2)
-            + h02 * (b1 * h12 - h11 * b2)
+            b0 * (h11 * h22 - h12 * h12) - h01 * (b1 * h22 - h12 * b2) + h02 * (b1 * h12 - h11 * b2)
         ) / det
         d1 = (
-            h00 * (b1 * h22 - h12 * b2)
-            - b0 * (h01 * h22 - h12 * h02)
-            + h02 * (h01 * b2 - b1 * h02)
+            h00 * (b1 * h22 - h12 * b2) - b0 * (h01 * h22 - h12 * h02) + h02 * (h01 * b2 - b1 * h02)
         ) / det
         d2 = (
-            h00 * (h11 * b2 - b1 * h12)
-            - h01 * (h01 * b2 - b1 * h02)
-            + b0 * (h01 * h12 - h11 * h02)
+            h00 * (h11 * b2 - b1 * h12) - h01 * (h01 * b2 - b1 * h02) + b0 * (h01 * h12 - h11 * h02)
         ) / det
         # the update rotates about the origin of the target frame: compose it
         cd, sd = math.cos(d2), math.sin(d2)
@@ -278,10 +273,12 @@ def _reverse_hits(
 @kernel
 def _match(
     query: F64, sparse: F64, target: F64, headings: F64, shifts: F64, gate: float,
-    inlier: float, coarse: int, iterations: int,
+    inlier: float, coarse: int, iterations: int, refine_from: float,
 ) -> tuple[int, float, float, float]:  # fmt: skip
     """The guesses run ``coarse`` iterations on the ``sparse`` query; the one
-    with most inliers there is refined on the whole query."""
+    with most inliers there is refined on the whole query if they are at
+    least ``refine_from`` of its points (most candidates are wrong: this is
+    where the time goes)."""
     normals = _normals(target, 4.0 * inlier + 0.2)
     origin, order, start, nx, ny = _grid(target, gate)
     best_h, best_x, best_y, best_t = -1, 0.0, 0.0, 0.0
@@ -302,6 +299,8 @@ def _match(
             if hits > best_h:
                 best_h, best_x, best_y, best_t = hits, x, y, th
 
+    if best_h < refine_from * sparse.shape[0]:
+        iterations = 0  # no guess came close: counted where it ended, not refined
     x, y, th, hits = _icp(
         query, target, normals, origin, order, start, nx, ny, gate,
         best_x, best_y, best_t, 0.5 * gate, inlier, iterations,
@@ -309,7 +308,10 @@ def _match(
     return hits, x, y, th
 
 
-def match_scans(query: F64, target: F64, settings: MatcherSettings = MatcherSettings()) -> Match:
+DEFAULT_SETTINGS = MatcherSettings()
+
+
+def match_scans(query: F64, target: F64, settings: MatcherSettings = DEFAULT_SETTINGS) -> Match:
     """Align ``query`` points ``(n, 2)`` (thinned) to ``target`` points ``(m, 2)``.
 
     Returns the inliers and the pose ``(dx, dy, dθ)`` of the query's frame in
@@ -324,9 +326,11 @@ def match_scans(query: F64, target: F64, settings: MatcherSettings = MatcherSett
     if q.shape[0] < 3 or t.shape[0] < 3:
         return Match(0, int(q.shape[0]), 0, 0.0, 0.0, 0.0)
     s = settings
+    headings = np.asarray(s.headings, dtype=np.float64)
+    shifts = np.asarray(s.shifts, dtype=np.float64)
     hits, x, y, th = _match(
-        q, thin_points(q, 3.0 * s.spacing), t, np.asarray(s.headings, dtype=np.float64), np.asarray(s.shifts, dtype=np.float64),
-        s.gate, s.inlier, s.coarse_iterations, s.iterations,
+        q, thin_points(q, 3.0 * s.spacing), t, headings, shifts, s.gate, s.inlier,
+        s.coarse_iterations, s.iterations, s.refine_from,
     )  # fmt: skip
     back = _reverse_hits(q, thin_points(t, s.spacing), x, y, th, s.inlier)
     return Match(int(hits), int(q.shape[0]), int(back), float(x), float(y), float(th))

@@ -94,6 +94,8 @@ class Recognizer:
     def __init__(self, params: RecognitionParams) -> None:
         self.p = params
         self.settings = MatcherSettings(inlier=params.inlier, spacing=params.spacing)
+        # the cascade's first stage: no forward shifts, no refinement
+        self.quick = self.settings._replace(shifts=(0.0,), iterations=0)
         self.keyframes: KeyframeStore | None = None  # made by the first keyframe
         self.born = np.zeros(0)  # creation time by local receptor id (NaN: unknown)
         self.track: list[int] = []  # receptors confirmed at the last event
@@ -165,21 +167,32 @@ class Recognizer:
     def _verify(
         self, query: F64, active: dict[int, float], found: dict[int, list[str]]
     ) -> list[Candidate]:
+        """A cascade: every candidate through the quick matcher, the
+        ``p.refine`` best of those through the full one (most candidates are
+        wrong, and the full matcher is where the time goes)."""
         p, kf = self.p, self.keyframes
         out: list[Candidate] = []
+        quick: list[tuple[int, int, F64, Match]] = []  # (evidence, receptor, target, match)
         for r, sources in found.items():
             for s in sources:
                 self.hits[s] += 1
-            a = active.get(r, 0.0)
             row = kf.row_of(r) if kf is not None else None
             if row is None or kf is None or sources == ["recent"]:
+                a = active.get(r, 0.0)
                 c = confidence(None, a, p.confirm)
                 out.append(Candidate(r, a, c, False, 0, None, tuple(sources)))
                 continue
             target = kf.points(row, p.angle_min, p.angle_max, p.max_range)
-            m = match_scans(query, target, self.settings)
-            e = evidence(m, p.place_radius, p.place_heading)
+            m = match_scans(query, target, self.quick)
+            quick.append((evidence(m, p.place_radius, p.place_heading), r, target, m))
+        quick.sort(key=lambda q: (-q[0], q[1]))
+        for rank, (e, r, target, m) in enumerate(quick):
+            if rank < p.refine:
+                m = match_scans(query, target, self.settings)
+                e = evidence(m, p.place_radius, p.place_heading)
+            a = active.get(r, 0.0)
             c = confidence(e, a, p.confirm)
-            out.append(Candidate(r, a, c, True, e, (m.dx, m.dy, m.dtheta), tuple(sources)))
+            offset = (m.dx, m.dy, m.dtheta)
+            out.append(Candidate(r, a, c, True, e, offset, tuple(found[r])))
         out.sort(key=lambda c: (-c.confidence, c.receptor))
         return out
