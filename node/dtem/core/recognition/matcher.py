@@ -26,7 +26,18 @@ from numpy.typing import NDArray
 
 from .._jit import kernel
 
-__all__ = ["Match", "MatcherSettings", "match_scans", "scan_points", "thin_points"]
+__all__ = [
+    "Match",
+    "MatcherSettings",
+    "Query",
+    "Target",
+    "match_prepared",
+    "match_scans",
+    "prepare_query",
+    "prepare_target",
+    "scan_points",
+    "thin_points",
+]
 
 F64 = NDArray[np.float64]
 
@@ -41,6 +52,9 @@ class MatcherSettings(NamedTuple):
     few metres further along a corridor is beyond the gate from zero."""
     gate: float = 1.0
     """Largest point-to-point distance (m) a pair may have in the first iteration."""
+    cell: float = 0.5
+    """Cell (m) of the grid that finds a target's nearest point: most queries
+    reach a few decimetres, and a cell of the gate's size would scan 9 m²."""
     inlier: float = 0.1
     """A query point within this distance (m) of the target after alignment is an inlier."""
     spacing: float = 0.1
@@ -143,13 +157,14 @@ def _nearest(
     px: float, py: float, points: F64, origin: F64, order: NDArray[np.int64],
     start: NDArray[np.int64], nx: int, ny: int, cell: float, reach: float,
 ) -> tuple[int, float]:  # fmt: skip
-    """The target point nearest to ``(px, py)`` within ``reach`` (≤ ``cell``):
+    """The target point nearest to ``(px, py)`` within ``reach``:
     ``(index, squared distance)``, index -1 if none."""
     cx = math.floor((px - origin[0]) / cell)
     cy = math.floor((py - origin[1]) / cell)
     best, best_d = -1, reach * reach
-    for gy in range(max(cy - 1, 0), min(cy + 2, ny)):
-        for gx in range(max(cx - 1, 0), min(cx + 2, nx)):
+    k = math.ceil(reach / cell)  # rings of cells that reach covers
+    for gy in range(max(cy - k, 0), min(cy + k + 1, ny)):
+        for gx in range(max(cx - k, 0), min(cx + k + 1, nx)):
             c = gy * nx + gx
             for j in range(start[c], start[c + 1]):
                 q = order[j]
@@ -272,15 +287,14 @@ def _reverse_hits(
 
 @kernel
 def _match(
-    query: F64, sparse: F64, target: F64, headings: F64, shifts: F64, gate: float,
-    inlier: float, coarse: int, iterations: int, refine_from: float,
+    query: F64, sparse: F64, target: F64, normals: F64, origin: F64, order: NDArray[np.int64],
+    start: NDArray[np.int64], nx: int, ny: int, cell: float, headings: F64, shifts: F64,
+    gate: float, inlier: float, coarse: int, iterations: int, refine_from: float,
 ) -> tuple[int, float, float, float]:  # fmt: skip
     """The guesses run ``coarse`` iterations on the ``sparse`` query; the one
     with most inliers there is refined on the whole query if they are at
     least ``refine_from`` of its points (most candidates are wrong: this is
     where the time goes)."""
-    normals = _normals(target, 4.0 * inlier + 0.2)
-    origin, order, start, nx, ny = _grid(target, gate)
     best_h, best_x, best_y, best_t = -1, 0.0, 0.0, 0.0
     qcx, qcy = sparse[:, 0].mean(), sparse[:, 1].mean()
     tcx, tcy = target[:, 0].mean(), target[:, 1].mean()
@@ -293,7 +307,7 @@ def _match(
             else:  # the centroids on each other: the scans' structure overlaid
                 x0, y0 = tcx - (c * qcx - s * qcy), tcy - (s * qcx + c * qcy)
             x, y, th, hits = _icp(
-                sparse, target, normals, origin, order, start, nx, ny, gate,
+                sparse, target, normals, origin, order, start, nx, ny, cell,
                 x0, y0, th0, gate, inlier, coarse,
             )  # fmt: skip
             if hits > best_h:
@@ -302,13 +316,79 @@ def _match(
     if best_h < refine_from * sparse.shape[0]:
         iterations = 0  # no guess came close: counted where it ended, not refined
     x, y, th, hits = _icp(
-        query, target, normals, origin, order, start, nx, ny, gate,
+        query, target, normals, origin, order, start, nx, ny, cell,
         best_x, best_y, best_t, 0.5 * gate, inlier, iterations,
     )  # fmt: skip
     return hits, x, y, th
 
 
 DEFAULT_SETTINGS = MatcherSettings()
+
+
+class Query(NamedTuple):
+    """A scan to align, thinned once for every candidate it is matched with."""
+
+    points: F64
+    """Thinned to ``spacing``: what is aligned and counted."""
+    sparse: F64
+    """Thinned to three times that: what the guesses' coarse stage aligns."""
+
+
+class Target(NamedTuple):
+    """A keyframe made ready to be matched against: its points, their normals
+    and the grid that finds the nearest of them (all derived, cacheable)."""
+
+    points: F64
+    thinned: F64
+    """Thinned to ``spacing``: its side of the overlap."""
+    normals: F64
+    origin: F64
+    order: NDArray[np.int64]
+    start: NDArray[np.int64]
+    nx: int
+    ny: int
+
+
+def _points(a: F64) -> F64:
+    p = np.ascontiguousarray(a, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 2:
+        raise ValueError("query and target must be point arrays of shape (n, 2)")
+    return p
+
+
+def prepare_query(points: F64, settings: MatcherSettings = DEFAULT_SETTINGS) -> Query:
+    """``points`` ``(n, 2)``, already thinned to ``settings.spacing``."""
+    q = _points(points)
+    return Query(q, thin_points(q, 3.0 * settings.spacing))
+
+
+def prepare_target(points: F64, settings: MatcherSettings = DEFAULT_SETTINGS) -> Target | None:
+    """``points`` ``(m, 2)`` of a keyframe (all beams); None with fewer than 3."""
+    t = _points(points)
+    if t.shape[0] < 3:
+        return None
+    normals = _normals(t, 4.0 * settings.inlier + 0.2)
+    origin, order, start, nx, ny = _grid(t, settings.cell)
+    return Target(t, thin_points(t, settings.spacing), normals, origin, order, start, nx, ny)
+
+
+def match_prepared(
+    query: Query, target: Target | None, settings: MatcherSettings = DEFAULT_SETTINGS
+) -> Match:
+    """:func:`match_scans` on prepared scans (the grid's cell is ``settings.cell``:
+    prepare the target with the same settings)."""
+    q = query.points
+    if q.shape[0] < 3 or target is None:
+        return Match(0, int(q.shape[0]), 0, 0.0, 0.0, 0.0)
+    s, t = settings, target
+    headings = np.asarray(s.headings, dtype=np.float64)
+    shifts = np.asarray(s.shifts, dtype=np.float64)
+    hits, x, y, th = _match(
+        q, query.sparse, t.points, t.normals, t.origin, t.order, t.start, t.nx, t.ny, s.cell,
+        headings, shifts, s.gate, s.inlier, s.coarse_iterations, s.iterations, s.refine_from,
+    )  # fmt: skip
+    back = _reverse_hits(q, t.thinned, x, y, th, s.inlier)
+    return Match(int(hits), int(q.shape[0]), int(back), float(x), float(y), float(th))
 
 
 def match_scans(query: F64, target: F64, settings: MatcherSettings = DEFAULT_SETTINGS) -> Match:
@@ -319,18 +399,6 @@ def match_scans(query: F64, target: F64, settings: MatcherSettings = DEFAULT_SET
     ``R(dθ)ᵀ (p - (dx, dy))``. With fewer than 3 points on either side
     nothing is matched (0 inliers, zero offset).
     """
-    q = np.ascontiguousarray(query, dtype=np.float64)
-    t = np.ascontiguousarray(target, dtype=np.float64)
-    if q.ndim != 2 or q.shape[1] != 2 or t.ndim != 2 or t.shape[1] != 2:
-        raise ValueError("query and target must be point arrays of shape (n, 2)")
-    if q.shape[0] < 3 or t.shape[0] < 3:
-        return Match(0, int(q.shape[0]), 0, 0.0, 0.0, 0.0)
-    s = settings
-    headings = np.asarray(s.headings, dtype=np.float64)
-    shifts = np.asarray(s.shifts, dtype=np.float64)
-    hits, x, y, th = _match(
-        q, thin_points(q, 3.0 * s.spacing), t, headings, shifts, s.gate, s.inlier,
-        s.coarse_iterations, s.iterations, s.refine_from,
-    )  # fmt: skip
-    back = _reverse_hits(q, thin_points(t, s.spacing), x, y, th, s.inlier)
-    return Match(int(hits), int(q.shape[0]), int(back), float(x), float(y), float(th))
+    return match_prepared(
+        prepare_query(query, settings), prepare_target(target, settings), settings
+    )

@@ -22,6 +22,7 @@ confirms. Pure: the result is a function of the calls, in order.
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from collections.abc import Sequence
 from typing import NamedTuple
 
@@ -30,7 +31,17 @@ from numpy.typing import NDArray
 
 from ..params import RecognitionParams
 from .keyframes import KeyframeStore, descriptor
-from .matcher import Match, MatcherSettings, match_scans, scan_points, thin_points
+from .matcher import (
+    Match,
+    MatcherSettings,
+    Query,
+    Target,
+    match_prepared,
+    prepare_query,
+    prepare_target,
+    scan_points,
+    thin_points,
+)
 
 __all__ = ["SOURCES", "Candidate", "Recognizer", "confidence"]
 
@@ -38,6 +49,7 @@ F64 = NDArray[np.float64]
 
 SOURCES = ("wave", "cluster", "appearance", "track", "recent")
 _TRACK_KEPT = 2  # confirmed places followed at the next event
+_TARGETS_CACHED = 256  # prepared keyframes kept: the same few recur event after event
 
 
 class Candidate(NamedTuple):
@@ -96,6 +108,7 @@ class Recognizer:
         self.settings = MatcherSettings(inlier=params.inlier, spacing=params.spacing)
         # the cascade's first stage: no forward shifts, no refinement
         self.quick = self.settings._replace(shifts=(0.0,), iterations=0)
+        self._targets: OrderedDict[int, Target | None] = OrderedDict()  # derived, never saved
         self.keyframes: KeyframeStore | None = None  # made by the first keyframe
         self.born = np.zeros(0)  # creation time by local receptor id (NaN: unknown)
         self.track: list[int] = []  # receptors confirmed at the last event
@@ -121,7 +134,8 @@ class Recognizer:
         points = scan_points(ranges, p.angle_min, p.angle_max, p.max_range)
         desc = descriptor(points)
         found = self.candidates(t, desc, [r for r, _ in wave], cluster)
-        out = self._verify(thin_points(points, p.spacing), dict(wave), found)
+        query = prepare_query(thin_points(points, p.spacing), self.settings)
+        out = self._verify(query, dict(wave), found)
         self.track = [c.receptor for c in out if c.inliers >= p.confirm][:_TRACK_KEPT]
         if created is not None:
             if created >= self.born.size:
@@ -164,15 +178,29 @@ class Recognizer:
                 offer(nxt, "track")
         return out
 
+    def _target(self, receptor: int, row: int) -> Target | None:
+        """The prepared keyframe of ``receptor`` (cached, least recently used out)."""
+        cache = self._targets
+        if receptor in cache:
+            cache.move_to_end(receptor)
+            return cache[receptor]
+        assert self.keyframes is not None
+        p = self.p
+        pts = self.keyframes.points(row, p.angle_min, p.angle_max, p.max_range)
+        t = cache[receptor] = prepare_target(pts, self.settings)
+        if len(cache) > _TARGETS_CACHED:
+            cache.popitem(last=False)
+        return t
+
     def _verify(
-        self, query: F64, active: dict[int, float], found: dict[int, list[str]]
+        self, query: Query, active: dict[int, float], found: dict[int, list[str]]
     ) -> list[Candidate]:
         """A cascade: every candidate through the quick matcher, the
         ``p.refine`` best of those through the full one (most candidates are
         wrong, and the full matcher is where the time goes)."""
         p, kf = self.p, self.keyframes
         out: list[Candidate] = []
-        quick: list[tuple[int, int, F64, Match]] = []  # (evidence, receptor, target, match)
+        quick: list[tuple[int, int, Target | None, Match]] = []  # (evidence, receptor, ...)
         for r, sources in found.items():
             for s in sources:
                 self.hits[s] += 1
@@ -182,13 +210,13 @@ class Recognizer:
                 c = confidence(None, a, p.confirm)
                 out.append(Candidate(r, a, c, False, 0, None, tuple(sources)))
                 continue
-            target = kf.points(row, p.angle_min, p.angle_max, p.max_range)
-            m = match_scans(query, target, self.quick)
+            target = self._target(r, row)
+            m = match_prepared(query, target, self.quick)
             quick.append((evidence(m, p.place_radius, p.place_heading), r, target, m))
         quick.sort(key=lambda q: (-q[0], q[1]))
         for rank, (e, r, target, m) in enumerate(quick):
             if rank < p.refine:
-                m = match_scans(query, target, self.settings)
+                m = match_prepared(query, target, self.settings)
                 e = evidence(m, p.place_radius, p.place_heading)
             a = active.get(r, 0.0)
             c = confidence(e, a, p.confirm)
