@@ -2,13 +2,16 @@
 kernels (node/dtem/core/graph/) must leave each bit as it was.
 
 The constants were computed on the code before the graph module became a
-package; a change of behaviour on purpose must recompute them, and say why."""
+package (the snapshots' bodies recomputed there when the digest left the
+header out); a change of behaviour on purpose must recompute them, and say
+why."""
 
 from __future__ import annotations
 
 import hashlib
 from collections.abc import Iterable, Iterator
 
+import msgpack
 import numpy as np
 import pytest
 
@@ -20,11 +23,13 @@ N_EVENTS = 60_000
 
 
 def _digest(updates: Iterable[object], snapshots: Iterable[bytes]) -> tuple[str, str]:
+    """Of the Updates, and of the snapshots' bodies: the state, not the header,
+    whose parameters change with any default of any modality."""
     hu, hs = hashlib.sha256(), hashlib.sha256()
     for u in updates:
         hu.update(repr(u).encode())
     for b in snapshots:
-        hs.update(b)
+        hs.update(msgpack.unpackb(b, raw=False)["body"])
     return hu.hexdigest(), hs.hexdigest()
 
 
@@ -39,26 +44,26 @@ def _events(receptors: int) -> tuple[np.ndarray, ...]:
 BATCH = {
     1_000: (
         "e5547ddfbd5fbb432b0a20da9f050f440d324166c634b7b4c5560b7518acf9d5",
-        "96134de50f8f62e629ef2b8bb00b17e1107fd4c8a094ffb40a163e31283f26a4",
+        "d0dd8bb58daaecf9b198e00749743c80269372f8f134c2b617ad543085dc5d6e",
     ),
     10_000: (
         "e8555cbe1c375618ec584c7ce42767f1fdfd0a376fb93b6a0901aba0f5d3df25",
-        "20111b580ac51bc1fd5bc88285084cfda81d7c1ea2ee0f18dbaffe1974855617",
+        "0921dc340d766ab16e1d2d417a63c7299fff77cfdca90aad87aab58a3e4f41c5",
     ),
 }
 PER_CALL = {
     1_000: (
         "ad1e9b4dbdef7288c27ccbbb39eab2d00c88d7e8e3ae777ab17b339f39052420",
-        "2180a287b90aa21c15fb439908ca500a5b2d32383a741d750a5710e237a44808",
+        "5721f794bea05e71e3b069b09419fe17e88c53d4b7b939ddc22c20ea344e6076",
     ),
     10_000: (
         "d77936bd4f5d62fb837d5aa5fdd6e8ff1813343229a7166a010cbc21ff34993a",
-        "420e14a2d671ef5e0810fd51288e3f55e3520274c4443069dd8fa2a6ee5d6886",
+        "b188104c3598ac3900f576d86f32c24eadf61472d76d6dfdc212e7474aa37111",
     ),
 }
 FUSED = (
     "de6eb038d7554de7f90242a5dbab98d2e717db671d65cf0cd38bda8da9af3802",
-    "8b22f087ac187e88c091021a46a89e534da445220e9a7135114882ac220e4575",
+    "0c3d37a7609ce0a7d94039dd8209b6ba25729adfebb84002f989403070f0cf74",
 )
 
 
