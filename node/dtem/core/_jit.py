@@ -18,7 +18,9 @@ Three decorators, by what a function does with arrays:
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any, TypeVar
 
 import numba
@@ -35,6 +37,35 @@ JIT_OPTIONS: dict[str, Any] = {
 # numba compiles parts of itself with it (numba/misc/mergesort.py)
 _BORROWING: dict[str, Any] = {**JIT_OPTIONS, "_nrt": False}
 _INLINED: dict[str, Any] = {**_BORROWING, "inline": "always"}
+
+
+def drop_stale_cache(package: Path) -> None:
+    """Delete numba's cache of ``package`` when any of its sources changed.
+
+    Numba keys a cached kernel on its own file's timestamp only: a kernel
+    that inlines or calls helpers of *another* module of the package would
+    load stale machine code after an edit of that module, silently. So the
+    package's ``__pycache__`` keeps a digest of all its sources, and a new
+    digest drops every ``.nbi``/``.nbc`` there before any kernel is called.
+    """
+    digest = hashlib.sha256()
+    for src in sorted(package.glob("*.py")):
+        digest.update(src.name.encode() + b"\0" + src.read_bytes())
+    cache = package / "__pycache__"
+    stamp = cache / "numba-sources.sha256"
+    want = digest.hexdigest()
+    try:
+        if stamp.read_text() == want:
+            return
+    except OSError:
+        pass
+    try:
+        cache.mkdir(exist_ok=True)
+        for f in [*cache.glob("*.nbi"), *cache.glob("*.nbc")]:
+            f.unlink(missing_ok=True)
+        stamp.write_text(want)
+    except OSError:  # a read-only install: numba then caches elsewhere or not at all
+        pass
 
 
 def kernel(fn: F) -> F:

@@ -18,6 +18,9 @@ use is re-exported here.
 
 from __future__ import annotations
 
+from pathlib import Path
+
+from .._jit import drop_stale_cache
 from .activity import idle_input_skip
 from .anticipation import anticipate_kernel
 from .classes import (
@@ -153,6 +156,10 @@ from .store import (
     GraphStore,
     _doubled,
 )
+
+# before any kernel runs (they load their cache on the first call): the
+# kernels inline helpers across these modules, which numba's cache ignores
+drop_stale_cache(Path(__file__).parent)
 
 __all__ = [
     "CT_CAP",
