@@ -203,3 +203,106 @@ def test_version_2_snapshot_of_an_earlier_build_is_read_and_rewritten_identicall
     t, k, s, pose = _v1_stream(600, 8)
     t = t + 1000.0
     assert old.feed_events(t, k, s, pose) == fresh.feed_events(t, k, s, pose)
+
+
+# A child process restores the snapshot in argv[1] and, if that succeeds,
+# feeds it events: a kernel that reads outside the arrays ends the child with
+# a signal (exit -11) instead of ending pytest.
+_CHILD = """
+import sys
+from pathlib import Path
+import numpy as np
+from dtem.core import CorruptSnapshotError, Learner, RemoteHypothesis
+try:
+    lrn = Learner.from_bytes(Path(sys.argv[1]).read_bytes())
+except CorruptSnapshotError as exc:
+    print("refused:", exc)
+    sys.exit(0)
+t0 = (lrn.last_time or 0.0) + 1.0
+for i in range(300):
+    lrn.feed_remote("b", [RemoteHypothesis(i % 5, 1, 0.9)], t=t0 + i)
+    lrn.feed_event(t0 + i, i % 40, 0.9)
+    lrn.anticipate(t0 + i + 0.5)
+lrn.to_bytes()
+print("accepted")
+sys.exit(3)
+"""
+
+
+def _hostile(snapshot: bytes, name: str, index: tuple[int, ...], value: int) -> bytes:
+    def put(a):  # type: ignore[no-untyped-def]
+        a = a.astype("int64")
+        a[index] = value
+        return a
+
+    return _with_array(snapshot, name, put)
+
+
+@pytest.mark.parametrize(
+    ("name", "index", "value", "field"),
+    [
+        ("gs", (5,), 10**6, "gs[G_L]"),  # the crash of issue 15: the run's last receptor
+        ("gs", (11,), 10**6, "gs[G_FREE]"),
+        ("gs", (14,), 10**6, "gs[G_NMODS]"),
+        ("gs", (7,), 10**6, "gs[G_ACT_N]"),
+        ("gs", (10,), 10**6, "gs[G_NEXT_DST]"),
+        ("gs", (13,), -(10**6), "gs[G_NFREE]"),
+        ("gs", (9,), -5, "gs[G_IMAG_ROW]"),
+        ("gs", (16,), 10**6, "gs[ACT]"),  # the first entry of the activity list
+        ("ri", (4, 3), 200, "ri[RI_MOD]"),
+        ("ei", (2, 0), 0, "ri[RL_IN]"),  # an edge that follows itself (a loop), not a tail
+        ("clu_deg", (0,), 10**6, "clu_deg"),
+        ("clu_nbr_id", (0, 0), 10**6, "clu_nbr_id"),
+        ("clu_state", (1,), 10**6, "clu_state[prev_winner]"),
+    ],
+)
+def test_hostile_field_with_valid_checksum_is_refused(
+    snapshot: bytes, tmp_path, name: str, index: tuple[int, ...], value: int, field: str
+) -> None:
+    """Issue 15's hole: a snapshot whose checksum is right but whose scalar,
+    index or link is out of range was restored and crashed the first event.
+    Each is refused with a CorruptSnapshotError naming the field; a crash or a
+    hang in the child fails the test instead of ending pytest."""
+    import subprocess
+    import sys
+
+    path = tmp_path / "hostile.msgpack"
+    path.write_bytes(_hostile(snapshot, name, index, value))
+    child = subprocess.run(
+        [sys.executable, "-c", _CHILD, str(path)], capture_output=True, text=True, timeout=120
+    )
+    assert child.returncode == 0, (child.returncode, child.stdout, child.stderr[-2000:])
+    assert f"field {field}" in child.stdout, child.stdout
+
+
+def test_snapshot_of_a_map_with_mirrors_and_free_slots_passes_the_checks() -> None:
+    """The checks refuse no map the learner writes: one with a remote
+    modality, removed edges (free slots) and anticipation."""
+    from dtem.core import graph as g
+    from streams import random_walk_events
+
+    lrn = Learner(Params(), modality="a")
+    for i, (t, k, s, pose) in enumerate(random_walk_events(5000, seed=3)):
+        if i % 5 == 0:
+            lrn.feed_remote("b", [RemoteHypothesis(i % 7, 1, 0.9)], t=t)
+        lrn.feed_event(t, k, s, pose)
+    assert int(lrn._g.gs[g.G_NFREE]) > 0 and int(lrn._g.gs[g.G_NMODS]) == 1
+    data = lrn.to_bytes()
+    assert Learner.from_bytes(data).to_bytes() == data
+
+
+def test_a_loop_no_list_holds_is_found() -> None:
+    """Links consistent both ways can still close a loop apart from every
+    list (each slot's predecessor is another slot of the loop): pointer
+    doubling finds the slots that never reach a list's end."""
+    import numpy as np
+
+    from dtem.core.snapshot_check import _all_reach
+
+    #            0 <- 1 <- 2   and the loop 3 <- 4 <- 3
+    link = np.array([-1, 0, 1, 4, 3])
+    members = np.ones(5, dtype=bool)
+    assert not _all_reach(link, members, link == -1)
+    assert _all_reach(link[:3], members[:3], link[:3] == -1)
+    long = np.arange(-1, 99_999)  # one chain of 100 000 links
+    assert _all_reach(long, np.ones(long.size, dtype=bool), long == -1)

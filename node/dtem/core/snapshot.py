@@ -19,7 +19,10 @@ linked list of version 1 (``RI_NEXT_CLS``, receptor row 9, and ``cls_tab``);
 version 1 snapshots are still read.
 
 Errors: :class:`~.errors.SnapshotVersionError` for another format or
-version, :class:`~.errors.CorruptSnapshotError` for truncated or damaged bytes.
+version, :class:`~.errors.CorruptSnapshotError` for truncated or damaged bytes
+and for any field :mod:`.snapshot_check` finds out of range (checked before a
+kernel reads it: a checksum says the bytes are the ones written, not that a
+learner wrote them).
 """
 
 from __future__ import annotations
@@ -34,6 +37,7 @@ from . import graph as g
 from .clustering import Clusterer
 from .errors import CorruptSnapshotError, SnapshotVersionError
 from .params import Params
+from .snapshot_check import check
 
 if TYPE_CHECKING:
     from .learner import Learner
@@ -60,6 +64,8 @@ def _unarr(d: Any, name: str) -> np.ndarray:
     try:
         dtype = np.dtype(d["dtype"])
         shape = tuple(int(s) for s in d["shape"])
+        if dtype.kind not in "fiu" or dtype.itemsize > 8 or min(shape, default=0) < 0:
+            raise ValueError(f"dtype {dtype} or shape {shape} is not a snapshot array's")
         a = np.frombuffer(d["data"], dtype=dtype)
         return a.reshape(shape).astype(dtype.newbyteorder("="))
     except (KeyError, TypeError, ValueError) as exc:
@@ -150,6 +156,7 @@ def decode(data: bytes) -> Learner:
         arrays = {k: _unarr(v, k) for k, v in state["arrays"].items()}
         if doc["version"] == 1:
             arrays["ri"] = np.delete(arrays["ri"], _V1_RI_NEXT_CLS, axis=0)
+        check(arrays, state, params, str(header["modality"]), doc["version"])
         lrn = Learner(params, modality=str(header["modality"]))
         st = lrn._g
         nrec = arrays["rf"].shape[1]
@@ -177,7 +184,6 @@ def decode(data: bytes) -> Learner:
             raise CorruptSnapshotError("snapshot state does not match its parameters")
         if int(st.gs[g.G_NREC]) != nrec or int(st.gs[g.G_HWM]) != hwm:
             raise CorruptSnapshotError("snapshot counts do not match its arrays")
-        _check_links(st, nrec, hwm)
         st.rebuild_late()  # derived, not saved
         clu = {k[4:]: v for k, v in arrays.items() if k.startswith("clu_")}
         lrn._clusterer = Clusterer.from_arrays(
@@ -189,27 +195,12 @@ def decode(data: bytes) -> Learner:
         lrn.sample_dim = state["sample_dim"]
         lrn.last_time = state["last_time"]
         lrn.samples = int(state["samples"])
-    except (KeyError, TypeError, ValueError, IndexError) as exc:
+    except (KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
         if isinstance(exc, CorruptSnapshotError | SnapshotVersionError):
             raise
         raise CorruptSnapshotError(f"snapshot content is damaged: {exc}") from exc
     _index(lrn, poses)
     return lrn
-
-
-def _check_links(st: g.GraphStore, nrec: int, hwm: int) -> None:
-    """Every index the kernels follow points into the arrays (or is -1)."""
-    ei = st.ei[:, :hwm]
-    links = (
-        (ei[g.EI_SRC], nrec), (ei[g.EI_DST], nrec),
-        (ei[g.EI_NEXT_IN], hwm), (ei[g.EI_PREV_IN], hwm),
-        (ei[g.EI_NEXT_OUT], hwm), (ei[g.EI_PREV_OUT], hwm),
-        (st.ri[g.RI_FIRST_IN, :nrec], hwm), (st.ri[g.RI_FIRST_OUT, :nrec], hwm),
-        (st.rl[g.RL_IN, :nrec], hwm), (st.rl[g.RL_OUT, :nrec], hwm),
-    )  # fmt: skip
-    for row, bound in links:
-        if row.size and (row.min() < -1 or row.max() >= bound):
-            raise CorruptSnapshotError("snapshot links point outside its arrays")
 
 
 def _index(lrn: Learner, poses: np.ndarray) -> None:
