@@ -9,7 +9,6 @@ listed in ``docs/algorithm.md``; the numba kernels make the same choices.
 from __future__ import annotations
 
 import math
-import pickle
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -17,7 +16,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import CorruptSnapshotError, InvalidRemoteError, SnapshotVersionError
+from .errors import InvalidRemoteError
 from .inputs import check_event, check_remote, check_time
 from .params import ClusteringParams, Params
 from .preprocess import Preprocessor, check_sample
@@ -422,9 +421,6 @@ class _Graph:
 class ReferenceLearner:
     """Same API as :class:`dtem.core.Learner`, as plain Python objects."""
 
-    SNAPSHOT_FORMAT = "dtem-reference"
-    SNAPSHOT_VERSION = 1
-
     def __init__(self, params: Params | None = None, *, modality: str) -> None:
         self.params = params or Params()
         self.modality = modality
@@ -582,82 +578,15 @@ class ReferenceLearner:
         }
 
     def to_bytes(self) -> bytes:
-        """A flat pickle (object references become indices, so depth stays 1)."""
-        g = self._graph
-        edges = [e for r in g.receptors for e in r.outs]
-        eidx = {id(e): i for i, e in enumerate(edges)}
+        """The whole state as plain msgpack (see :mod:`.reference_snapshot`)."""
+        from .reference_snapshot import encode
 
-        def ri(r: _Receptor | None) -> int:
-            return -1 if r is None else r.index
-
-        receptors = [
-            {k: v for k, v in vars(r).items() if k not in ("ins", "outs")}
-            | {"ins": [eidx[id(e)] for e in r.ins], "outs": [eidx[id(e)] for e in r.outs]}
-            for r in g.receptors
-        ]
-        graph = {
-            k: v
-            for k, v in vars(g).items()
-            if k
-            not in ("receptors", "by_class", "mirrors", "bundle", "act", "L", "dream", "next_dst")
-        }
-        graph |= {
-            "act": [ri(r) for r in g.act],
-            "dream": [ri(r) for r in g.dream],
-            "L": ri(g.L),
-            "next_dst": ri(g.next_dst),
-            "bundle": [[ri(r) for r in b] for b in g.bundle],
-        }
-        state = {
-            "receptors": receptors,
-            "edges": [
-                (e.src.index, e.dst.index, e.delta, e.sigma, e.omega, e.lam, e.tau) for e in edges
-            ],
-            "graph": graph,
-            "learner": {k: v for k, v in vars(self).items() if k != "_graph"},
-        }
-        return pickle.dumps((self.SNAPSHOT_FORMAT, self.SNAPSHOT_VERSION, state))
+        return encode(self)
 
     @classmethod
     def from_bytes(cls, data: bytes) -> ReferenceLearner:
-        try:
-            fmt, version, state = pickle.loads(data)
-        except Exception as exc:
-            raise CorruptSnapshotError(f"not a reference snapshot: {exc}") from exc
-        if fmt != cls.SNAPSHOT_FORMAT or version != cls.SNAPSHOT_VERSION:
-            raise SnapshotVersionError(f"unknown snapshot {fmt!r} version {version!r}")
-        obj = cls.__new__(cls)
-        obj.__dict__.update(state["learner"])
-        gd = dict(state["graph"])
-        g = _Graph(obj.params)
-        recs = [
-            _Receptor(**{k: v for k, v in d.items() if k not in ("ins", "outs")})
-            for d in state["receptors"]
-        ]
-        edges = [
-            _Edge(recs[a], recs[b], d, sg, om, lm, ta) for a, b, d, sg, om, lm, ta in state["edges"]
-        ]
-        for r, d in zip(recs, state["receptors"], strict=True):
-            r.ins = [edges[i] for i in d["ins"]]
-            r.outs = [edges[i] for i in d["outs"]]
+        """Restore from :meth:`to_bytes`; every field is checked, nothing is
+        unpickled (the bytes may come from the network)."""
+        from .reference_snapshot import decode
 
-        def rec(i: int) -> _Receptor | None:
-            return None if i < 0 else recs[i]
-
-        g.receptors = recs
-        for r in recs:
-            if r.mod < 0:
-                g.by_class.setdefault(r.cls, []).append(r)
-            else:
-                while len(g.mirrors) <= r.mod:
-                    g.mirrors.append({})
-                g.mirrors[r.mod][r.id] = r
-        g.act = [recs[i] for i in gd.pop("act")]
-        g.dream = [recs[i] for i in gd.pop("dream")]
-        g.L, g.next_dst = rec(gd.pop("L")), rec(gd.pop("next_dst"))
-        g.bundle = [[recs[i] for i in b] for b in gd.pop("bundle")]
-        while len(g.mirrors) < len(g.bundle):
-            g.mirrors.append({})
-        g.__dict__.update(gd)
-        obj._graph = g
-        return obj
+        return decode(data)
