@@ -403,7 +403,8 @@ def _check_clusterer(arrays: Mapping[str, np.ndarray], dim: int | None) -> None:
     n = int(state[0])
     _int(n, "clu_state[n_centres]", 0, _I32)
     _int(int(state[1]), "clu_state[prev_winner]", -1, n - 1)
-    _int(int(state[2]), "clu_state[visit stamp]", 0, 2**62)
+    # the stamp grows by one a sample: room for 2**40 more before int64 wraps
+    _int(int(state[2]), "clu_state[visit stamp]", 0, 2**63 - 2**40)
     if n == 0:
         return
     if dim is None:
@@ -428,6 +429,16 @@ def _check_clusterer(arrays: Mapping[str, np.ndarray], dim: int | None) -> None:
     own = np.broadcast_to(np.arange(n)[:, None], nbr_id.shape)
     if np.any(nbr_id[used] < 0) or np.any(nbr_id[used] == own[used]):
         raise _fail("clu_nbr_id", "must name another centre in each of a centre's clu_deg slots")
+    # links are kept both ways with one weight (the kernel sets and drops both)
+    a, b, wt = own[used], nbr_id[used], nbr_w[used]
+    fwd, back = np.lexsort((b, a)), np.lexsort((a, b))
+    pairs = np.stack((a[fwd], b[fwd]))
+    if np.any(np.all(pairs[:, 1:] == pairs[:, :-1], axis=0)):
+        raise _fail("clu_nbr_id", "links two centres twice")
+    if not (
+        np.array_equal(pairs, np.stack((b[back], a[back]))) and np.array_equal(wt[fwd], wt[back])
+    ):
+        raise _fail("clu_nbr_id", "holds a link that its other centre does not hold back")
 
 
 def _check_window(window: np.ndarray, dim: int | None, params: Params, modality: str) -> None:
