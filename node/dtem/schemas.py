@@ -596,7 +596,8 @@ def plain_sample(raw: dict[str, Any]) -> SampleRow | None:
         pose = (pose[0], pose[1], pose[2])
     if type(x) is not dict or x.keys() != _ARRAY_KEYS:
         return None
-    size, shape, data = _FLOAT_SIZES.get(x["dtype"]), x["shape"], x["data"]
+    dtype, shape, data = x["dtype"], x["shape"], x["data"]
+    size = _FLOAT_SIZES.get(dtype) if type(dtype) is str else None  # a list is unhashable
     if (
         size is None
         or type(shape) is not list

@@ -1,0 +1,120 @@
+"""Property-based fuzzing of every decoder at the edge, a bounded number of
+examples each (``tools/fuzz.py`` runs the same properties for minutes, in
+child processes with numba's bounds checking on). The property: a typed dtem
+error or a correct result, and a refused input leaves the map unchanged;
+see ``dtem.tools.fuzz``. Crashes the fuzzer found are kept below as cases."""
+
+from __future__ import annotations
+
+import tracemalloc
+import zlib
+
+import msgpack
+import numpy as np
+import pytest
+from dtem.tools import fuzz
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from dtem import schemas as w
+from dtem.core import CorruptSnapshotError, Learner, SnapshotError
+from dtem.core.reference import ReferenceLearner
+
+pytestmark = [pytest.mark.fuzz, pytest.mark.timeout(120)]
+
+# examples per decoder: the whole file well under a minute once numba is warm
+EXAMPLES = {"snapshot_fields": 60, "export": 25, "query": 40, "reference_snapshot": 60}
+DEFAULT = 80
+
+
+@pytest.mark.parametrize("name", sorted(fuzz.DECODERS))
+def test_decoder_gives_a_typed_error_or_a_correct_result(name: str) -> None:
+    dec = fuzz.DECODERS[name]
+    outcomes: dict[str, int] = {}
+
+    @settings(
+        max_examples=EXAMPLES.get(name, DEFAULT),
+        deadline=None,
+        database=None,
+        suppress_health_check=list(HealthCheck),
+    )
+    @given(dec.strategy())
+    def prop(example: object) -> None:
+        out = dec.check(example)
+        outcomes[out] = outcomes.get(out, 0) + 1
+
+    prop()
+    assert sum(outcomes.values()) >= 10  # the examples ran, not only rejections of setup
+
+
+# ----------------------------------------------------------------- kept cases
+def test_a_length_field_of_2_31_does_not_allocate() -> None:
+    """An array header claiming 2**31 elements (16 GB of float64) with a few
+    bytes of data: refused, and the decoder allocates nothing of that size."""
+    good = msgpack.unpackb(fuzz._messages()["sample"], raw=False)
+    good["x"] = {"dtype": "<f8", "shape": [2**31], "data": b"\0" * 8}
+    snap = fuzz.resign(fuzz.base("snapshot"))
+    doc = msgpack.unpackb(snap, raw=False)
+    body = msgpack.unpackb(doc["body"], raw=False)
+    body["arrays"]["ef"] = {"dtype": "<f8", "shape": [5, 2**31], "data": b"\0" * 8}
+    doc["body"] = msgpack.packb(body)
+    doc["crc32"] = zlib.crc32(doc["body"])
+    tracemalloc.start()
+    try:
+        with pytest.raises(w.InputError):
+            w.decode(msgpack.packb(good), (w.Sample,))
+        with pytest.raises(CorruptSnapshotError):
+            Learner.from_bytes(msgpack.packb(doc))
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert peak < 64 * 2**20, f"peak {peak / 2**20:.0f} MB"
+
+
+def test_the_base_snapshot_is_accepted_and_exercised() -> None:
+    """The structured examples start from a map the checks accept."""
+    assert fuzz.check_snapshot(fuzz.base("snapshot")) == "accepted"
+    assert fuzz.check_reference(fuzz.base("reference")) == "accepted"
+
+
+def test_pickle_handed_to_the_reference_restore_does_not_run(tmp_path) -> None:
+    """Issue 15's second hole, at the restore function: a payload whose
+    unpickling would create a file is refused with a typed error, unread."""
+    marker = tmp_path / "ran"
+    with pytest.raises(SnapshotError):
+        ReferenceLearner.from_bytes(fuzz.pickle_payload(str(marker)))
+    assert not marker.exists()
+
+
+@pytest.mark.parametrize(
+    "edit",
+    [
+        {"remote_index": []},  # a list where a map goes
+        {"sample_dim": 2**40},
+        {"clusterer_dim": 3},  # out of step with the samples
+        {"last_time": float("nan")},
+        {"samples": -1},
+    ],
+)
+def test_hostile_body_scalars_are_refused(edit: dict[str, object]) -> None:
+    with pytest.raises(CorruptSnapshotError, match="field"):
+        Learner.from_bytes(fuzz.resign(fuzz.base("snapshot"), **edit))
+
+
+@given(st.integers(0, 2**31), st.sampled_from(["gs", "ri", "ei", "clu_nbr_id"]))
+@settings(max_examples=30, deadline=None, database=None)
+def test_any_int_in_an_index_array_gives_a_typed_error_or_a_map(value: int, name: str) -> None:
+    a = fuzz.snapshot_array(fuzz.base("snapshot"), name).astype(np.int64)
+    a.reshape(-1)[value % a.size] = value
+    fuzz.check_snapshot(fuzz.resign(fuzz.base("snapshot"), {name: a}))
+
+
+@pytest.mark.parametrize("dtype", [[], {}, [1, 2]])
+def test_sample_whose_dtype_is_a_list_is_rejected(dtype: object) -> None:
+    """Found by the fuzzer: a plain sample whose array dtype was a msgpack
+    list or map raised TypeError (unhashable) in the fast path of
+    decode_input, an untyped error out of the node's input callback."""
+    raw = msgpack.unpackb(fuzz._messages()["sample"], raw=False)
+    raw["x"]["dtype"] = dtype
+    with pytest.raises(w.InputError):
+        w.decode_input(msgpack.packb(raw), (w.Sample,))
