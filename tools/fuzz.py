@@ -51,7 +51,7 @@ from hypothesis import strategies as st
 
 from dtem import schemas as w
 from dtem.core import Learner, Params, RemoteHypothesis
-from dtem.core.errors import DtemError, SnapshotError
+from dtem.core.errors import DtemError, InputError, SnapshotError
 from dtem.core.reference import ReferenceLearner
 from dtem.core.snapshot_check import ARRAY_KINDS
 from dtem.mesh import keys
@@ -358,7 +358,7 @@ def check_wire(kind: str, payload: bytes) -> str:
     )
     try:
         msg = w.decode_input(payload, expect) if expect is _INPUTS else w.decode(payload, expect)
-    except w.InputError:
+    except InputError:
         return "rejected"
     if not _WIRE:
         _WIRE.append(_WireLearner())
