@@ -257,11 +257,38 @@ class MapperNode:
 
     # ----------------------------------------------------------------- restore
     def _restore(self) -> None:
+        """The newest snapshot that loads; a bad one (damaged, hostile, of
+        another modality) is logged and counted (``rejected["bad_snapshot"]``)
+        and the versions before it are tried, newest first, so that one bad put
+        to the maps key cannot keep a node from starting. None good: a new map."""
         key = self._key_maps
         if not self.tp.wait_queryable(key, self.cfg.restore_timeout):
             log.info("no storage answers %s: starting a new map", key)
             return
-        for r in self.tp.get(key, timeout=self.cfg.restore_timeout):
+        if self._restore_from(key) or not self.rejected.get("bad_snapshot"):
+            return
+        for version in self._older_versions(key):
+            if self._restore_from(f"{key}?version={version}"):
+                log.warning("restored %s from version %d, the newest good one", key, version)
+                return
+        log.error("no snapshot at %s could be restored: starting a new map", key)
+
+    def _older_versions(self, key: str) -> list[int]:
+        """Versions a storage keeps of ``key`` but the newest, newest first
+        (``dtem store``'s ``?versions``; none from a storage without it)."""
+        for r in self.tp.get(f"{key}?versions", timeout=self.cfg.restore_timeout):
+            if not r.ok:
+                continue
+            try:
+                listing = msgpack.unpackb(r.payload)[:64]  # a storage keeps a few
+                found = sorted({int(v["version"]) for v in listing}, reverse=True)
+            except Exception:  # zenohd's storage answers with the snapshot itself
+                continue
+            return found[1:]
+        return []
+
+    def _restore_from(self, selector: str) -> bool:
+        for r in self.tp.get(selector, timeout=self.cfg.restore_timeout):
             if not r.ok:
                 continue
             try:
@@ -269,8 +296,16 @@ class MapperNode:
                 if snap.header.modality != self.cfg.modality:
                     raise w.MessageError(f"snapshot of modality {snap.header.modality!r}")
                 lrn = self._loader(snap.learner)
-            except (InputError, SnapshotError) as exc:
-                log.warning("snapshot at %s not restored: %s", key, exc)
+            except Exception as exc:  # typed errors expected; a loader's bug must not loop
+                self.rejected["bad_snapshot"] = self.rejected.get("bad_snapshot", 0) + 1
+                typed = isinstance(exc, InputError | SnapshotError)
+                log.warning(
+                    "bad snapshot at %s not restored (%s): %s",
+                    selector,
+                    "bad_snapshot" if typed else type(exc).__name__,
+                    exc,
+                    exc_info=not typed,
+                )
                 continue
             self.learner = lrn
             self.labels = dict(snap.header.labels)
@@ -283,8 +318,9 @@ class MapperNode:
             self.last_t = snap.header.t
             self.events = int(snap.header.counts.get("events", 0))
             self.restored = True
-            log.info("restored %s: %s", key, lrn.stats())
-            return
+            log.info("restored %s: %s", selector, lrn.stats())
+            return True
+        return False
 
     @staticmethod
     def _receptor_labels(lrn: LearnerLike, labels: dict[str, int]) -> dict[int, str]:
