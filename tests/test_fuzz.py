@@ -118,3 +118,27 @@ def test_sample_whose_dtype_is_a_list_is_rejected(dtype: object) -> None:
     raw["x"]["dtype"] = dtype
     with pytest.raises(w.InputError):
         w.decode_input(msgpack.packb(raw), (w.Sample,))
+
+
+@pytest.mark.parametrize(
+    ("path", "value"),
+    [
+        (("graph", "act"), [-2]),  # a negative index would wrap around to another receptor
+        (("graph", "L"), 10**6),
+        (("graph", "bundle"), "local"),  # a local receptor where a mirror goes
+        (("edges",), [[0, 0, 1.0, 1.0, 0.5, 0.5, 1.0]]),  # an edge into its own source
+        (("clusterer", "links"), [[0, 0, 1.0]]),
+        (("learner", "remote_index"), {"b": 5}),
+        (("receptors",), "not a list"),
+    ],
+)
+def test_hostile_reference_fields_are_refused(path: tuple[str, ...], value: object) -> None:
+    doc = msgpack.unpackb(fuzz.base("reference"), raw=False)
+    node = doc
+    for k in path[:-1]:
+        node = node[k]
+    if value == "local":
+        value = [[next(i for i, r in enumerate(doc["receptors"]) if r[5] == -1)]]
+    node[path[-1]] = value
+    with pytest.raises(CorruptSnapshotError, match=r"field|damaged"):
+        ReferenceLearner.from_bytes(msgpack.packb(doc))
