@@ -1,5 +1,6 @@
 """Faults with real processes over real Zenoh (issue 15): the store killed
-with SIGKILL in the middle of a burst of snapshot puts."""
+with SIGKILL in the middle of a burst of snapshot puts; a node killed while
+it writes snapshots."""
 
 from __future__ import annotations
 
@@ -72,3 +73,49 @@ def test_store_killed_during_a_burst_keeps_whole_versions(mesh, tmp_path) -> Non
     mesh.store(db, "--keep", "1000")
     replies = [r for r in mesh.transport.get(key, timeout=10) if r.ok]
     assert replies and _whole(replies[0].payload) == indices[-1]
+
+
+def test_node_killed_while_it_writes_snapshots_restores_and_learns_on(
+    mesh, freiburg_scans, params_file, tmp_path
+) -> None:
+    """A node writing a snapshot every 0.1 s is SIGKILLed at whatever point
+    of its loop it is (encoding or putting, often: this does not aim at the
+    put itself); the restarted node restores a whole version (a torn one
+    would be counted as bad_snapshot and skipped) and keeps learning."""
+    from dtem.tools.publish import split_scans
+
+    from dtem import schemas as w
+    from dtem.mesh.feeder import Feeder
+
+    mod = "laser_left"
+    steps = list(split_scans(freiburg_scans[:300], [mod]))
+    mesh.store(tmp_path / "maps.db", "--keep", "1000")
+    node = mesh.node(mod, "--params", str(params_file), "--snapshot-every", "0.1")
+    feeder = Feeder(mesh.transport, mesh.name, [mod], sync=False, rate=None)
+    feeder.wait_ready(storage=True, timeout=60)
+    feeder.feed(steps[:250])
+    feeder.close()
+    key = keys.maps(mesh.name, mod)
+    deadline = time.monotonic() + 30
+    versions = 0
+    while versions < 5 and time.monotonic() < deadline:
+        replies = [r for r in mesh.transport.get(f"{key}?versions", timeout=5) if r.ok]
+        versions = len(msgpack.unpackb(replies[0].payload)) if replies else 0
+    assert versions >= 5
+    node.send_signal(signal.SIGKILL)
+    assert node.wait(10) == -signal.SIGKILL
+
+    node = mesh.node(mod, "--params", str(params_file), "--snapshot-every", "0")
+    (reply,) = [r for r in mesh.transport.get(keys.status(mesh.name, mod), timeout=10) if r.ok]
+    st = w.decode(reply.payload, (w.Status,), max_size=None)
+    assert st.restored and 0 < st.samples <= 250
+    restored = st.samples
+    solo = Feeder(mesh.transport, mesh.name, [mod], sync=False, rate=None)
+    solo.wait_ready(timeout=30)
+    solo.feed(steps[250:300])
+    solo.close()
+    (reply,) = [r for r in mesh.transport.get(keys.status(mesh.name, mod), timeout=10) if r.ok]
+    after = w.decode(reply.payload, (w.Status,), max_size=None)
+    assert after.samples == restored + 50
+    assert after.stats["receptors"] >= st.stats["receptors"]
+    assert node.poll() is None
