@@ -119,3 +119,41 @@ def test_node_killed_while_it_writes_snapshots_restores_and_learns_on(
     assert after.samples == restored + 50
     assert after.stats["receptors"] >= st.stats["receptors"]
     assert node.poll() is None
+
+
+def test_time_going_backwards_or_jumping_hours_ahead(mesh, freiburg_scans, params_file) -> None:
+    """Samples from the past are refused and counted; a jump of five hours is
+    a pause (no edge spans it) the node maps across; its map stays one the
+    snapshot checks accept."""
+    import numpy as np
+    from dtem.tools.publish import split_scans
+
+    from dtem import schemas as w
+    from dtem.core import Learner
+    from dtem.mesh.feeder import Feeder
+
+    mod = "laser_left"
+    steps = list(split_scans(freiburg_scans[:200], [mod]))
+    node = mesh.node(mod, "--params", str(params_file), "--snapshot-every", "0")
+    feeder = Feeder(mesh.transport, mesh.name, [mod], sync=False, rate=None)
+    feeder.wait_ready(timeout=30)
+    feeder.feed(steps[:100])
+    t_last = steps[99][0]
+    past = [
+        (t_last - dt, s, p) for dt, (_, s, p) in zip((1.0, 60.0, 1e6), steps[100:103], strict=True)
+    ]
+    feeder.feed(past)
+    jump = 5 * 3600.0
+    feeder.feed([(t + jump, s, p) for t, s, p in steps[100:200]])
+    feeder.close()
+
+    (reply,) = [r for r in mesh.transport.get(keys.status(mesh.name, mod), timeout=10) if r.ok]
+    st = w.decode(reply.payload, (w.Status,), max_size=None)
+    assert st.rejected == {"time_backwards": 3}
+    assert st.samples == 200 and st.last_sample_t == steps[199][0] + jump  # learned ones
+    assert node.poll() is None
+    (reply,) = [r for r in mesh.transport.get(keys.map_(mesh.name, mod), timeout=10) if r.ok]
+    lrn = Learner.from_bytes(w.decode(reply.payload, (w.Snapshot,), max_size=None).learner)
+    assert lrn.samples == 200
+    times = np.array([e["t"] for e in lrn.to_json()["receptors"]])
+    assert times.max() > t_last + jump  # it learned after the jump
