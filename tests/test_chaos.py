@@ -157,3 +157,78 @@ def test_time_going_backwards_or_jumping_hours_ahead(mesh, freiburg_scans, param
     assert lrn.samples == 200
     times = np.array([e["t"] for e in lrn.to_json()["receptors"]])
     assert times.max() > t_last + jump  # it learned after the jump
+
+
+def _rss_kb(pid: int) -> int:
+    with open(f"/proc/{pid}/status", encoding="ascii") as f:
+        for line in f:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1])
+    raise AssertionError("no VmRSS")
+
+
+def test_flood_of_garbage_and_huge_messages(mesh, freiburg_scans, params_file) -> None:
+    """A peer floods a node with garbage on its activity key (as fast as one
+    Python publisher goes) and with 50 MB messages on its samples key while a
+    feeder sends real samples paced at 20x the log's clock (some 70 a second):
+    every real sample is learned, every garbage message is counted, memory
+    stays bounded."""
+    from dtem.tools.publish import split_scans
+
+    from dtem import schemas as w
+    from dtem.mesh.feeder import Feeder
+
+    mod = "laser_left"
+    steps = list(split_scans(freiburg_scans[:600], [mod]))
+    node = mesh.node(mod, "--params", str(params_file), "--snapshot-every", "0")
+    feeder = Feeder(mesh.transport, mesh.name, [mod], sync=False, rate=None)
+    feeder.wait_ready(timeout=30)
+    feeder.feed(steps[:100])  # warm: the kernels compiled, the map begun
+    feeder.close()
+    rss0 = _rss_kb(node.pid)
+    stop = threading.Event()
+    flood = {"garbage": 0, "huge": 0}
+
+    def garbage() -> None:
+        pub = mesh.transport.publisher(keys.activity(mesh.name, "evil"))
+        while not stop.is_set():
+            pub.put(b"\xc1garbage" * 4)
+            flood["garbage"] += 1
+        pub.close()
+
+    def huge() -> None:
+        big = b"\x00" * (50 * 1024 * 1024)
+        for _ in range(5):
+            mesh.transport.put(keys.samples(mesh.name, mod), big)
+            flood["huge"] += 1
+
+    threads = [threading.Thread(target=garbage), threading.Thread(target=huge)]
+    for t in threads:
+        t.start()
+    paced = Feeder(mesh.transport, mesh.name, [mod], sync=False, rate=20.0)
+    paced.wait_ready(timeout=30)
+    started = time.monotonic()
+    paced.feed(steps[100:600])
+    fed_in = time.monotonic() - started
+    paced.close()
+    stop.set()
+    for t in threads:
+        t.join(60)
+    want = {"decode_error": flood["garbage"], "too_large": flood["huge"]}
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        (reply,) = [r for r in mesh.transport.get(keys.status(mesh.name, mod), timeout=10) if r.ok]
+        st = w.decode(reply.payload, (w.Status,), max_size=None)
+        if (
+            st.rejected.get("decode_error", 0) + st.rejected.get("overload", 0)
+            >= want["decode_error"]
+        ):
+            break
+    rss1 = _rss_kb(node.pid)
+    figures = f"{flood}, 500 samples in {fed_in:.1f} s, RSS {rss0 // 1024} -> {rss1 // 1024} MB"
+    assert st.samples == 600, figures  # every real sample learned
+    assert st.rejected.get("decode_error", 0) == want["decode_error"]
+    assert st.rejected.get("too_large", 0) == want["too_large"]
+    assert flood["garbage"] > 10_000
+    assert rss1 - rss0 < 200 * 1024, figures
+    assert node.poll() is None
