@@ -142,3 +142,15 @@ def test_hostile_reference_fields_are_refused(path: tuple[str, ...], value: obje
     node[path[-1]] = value
     with pytest.raises(CorruptSnapshotError, match=r"field|damaged"):
         ReferenceLearner.from_bytes(msgpack.packb(doc))
+
+
+@pytest.mark.parametrize("eps", [2.0**56, 7.2e16, 1e300])
+def test_a_huge_eps_makes_a_learner(eps: float) -> None:
+    """Found by the fuzzer in a --params file: eps above 2**56 made the skip
+    exponent negative and the learner's constructor raised ValueError (math
+    domain error, from P_LATE's square root) instead of mapping."""
+    from dtem.core import Params
+
+    lrn = Learner(Params(eps=eps), modality="a")
+    ups = lrn.feed_events([1.0, 2.0, 3.0], [0, 1, 0], [0.9, 0.9, 0.9])
+    assert len(ups) == 3

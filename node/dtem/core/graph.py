@@ -184,7 +184,9 @@ def idle_input_skip(eps: float) -> float:
     the edge counts or not: step 2 may skip its ``exp`` (one bit to spare)."""
     if eps <= 0.0:
         return _EXP_ZERO
-    return min(_EXP_ZERO, -math.log(eps) + 56.0 * math.log(2.0))
+    # from eps = 2**56 on, an activity of at most 1 is below a quarter ulp of
+    # eps at any exponent: 0 then (not below, which P_LATE's sqrt refuses)
+    return min(_EXP_ZERO, max(0.0, -math.log(eps) + 56.0 * math.log(2.0)))
 
 
 # ------------------------------------------------------------------ output
