@@ -154,3 +154,39 @@ def test_a_huge_eps_makes_a_learner(eps: float) -> None:
     lrn = Learner(Params(eps=eps), modality="a")
     ups = lrn.feed_events([1.0, 2.0, 3.0], [0, 1, 0], [0.9, 0.9, 0.9])
     assert len(ups) == 3
+
+
+def test_params_that_are_not_finite_are_refused(tmp_path) -> None:
+    """Found by the fuzzer (a bit flip in a snapshot's header): sigma_0 = inf
+    was accepted and made a learner whose edges were inf from the first."""
+    from dtem.core import Params, ParamsError
+
+    path = tmp_path / "p.json"
+    for text in ('{"sigma_0": Infinity}', '{"c_a": NaN}', '{"max_delay": -Infinity}'):
+        path.write_text(text, encoding="utf-8")
+        with pytest.raises(ParamsError):
+            Params.from_file(path)
+
+
+def test_a_map_that_overflowed_to_inf_still_restores() -> None:
+    """A map the learner writes must restore: finite but extreme parameters
+    overflow edge floats to inf (sigma_0 = 1e308 times a delay), and the
+    snapshot checks, which hold no float to a range but poses and the
+    continuity, read it back."""
+    from dtem.core import Params
+    from dtem.core import graph as g
+
+    lrn = Learner(Params(sigma_0=1e308), modality="a")
+    lrn.feed_events(np.arange(1.0, 41.0) * 3.0, np.arange(40) % 7, np.full(40, 0.9))
+    assert np.isinf(lrn._g.ef[g.EF_SIGMA, : int(lrn._g.gs[g.G_HWM])]).any()
+    data = lrn.to_bytes()
+    assert Learner.from_bytes(data).to_bytes() == data
+
+
+def test_reference_weights_outside_0_1_are_refused() -> None:
+    """Found by the fuzzer: a bit flip gave an edge λ = 9e307; accepted, the
+    map diverged to NaN. ω and λ stay in [0, 1] under the procedure."""
+    doc = msgpack.unpackb(fuzz.base("reference"), raw=False)
+    doc["edges"][0][5] = 8.98846567431158e307
+    with pytest.raises(CorruptSnapshotError, match="edges"):
+        ReferenceLearner.from_bytes(msgpack.packb(doc))

@@ -138,14 +138,19 @@ def _int(v: object, field: str, lo: int, hi: int) -> int:
     return v
 
 
-def _float(v: object, field: str, *, inf: bool = False, none: bool = False) -> Any:
+def _float(
+    v: object, field: str, *, lo: float | None = None, hi: float | None = None, none: bool = False
+) -> Any:
+    """A float: any (inf and NaN too: no float indexes anything, and a map
+    the learner wrote under extreme parameters may hold them), or one in
+    ``[lo, hi]`` where the procedure keeps it there (no NaN then)."""
     if v is None and none:
         return None
     if not isinstance(v, float | int) or isinstance(v, bool):
         raise _bad(field, f"must be a number, got {type(v).__name__}")
     f = float(v)
-    if math.isnan(f) or (math.isinf(f) and not inf):
-        raise _bad(field, f"must be finite, got {f}")
+    if (lo is not None and not f >= lo) or (hi is not None and not f <= hi):
+        raise _bad(field, f"must be in [{lo}, {hi}], got {f}")
     return f
 
 
@@ -202,6 +207,8 @@ def _learner(lrn: ReferenceLearner, d: dict[str, Any]) -> None:
     sd = d["sample_dim"]
     lrn.sample_dim = None if sd is None else _int(sd, "learner.sample_dim", 1, 2**24)
     lrn.last_time = _float(d["last_time"], "learner.last_time", none=True)
+    if lrn.last_time is not None and not math.isfinite(lrn.last_time):
+        raise _bad("learner.last_time", "must be finite (an input's time)")
     lrn.samples = _int(d["samples"], "learner.samples", 0, 2**63)
     window = _list(d["window"], "learner.window")
     p = lrn.params.modality(lrn.modality).preprocess
@@ -244,7 +251,12 @@ def _receptors(rows: list[Any], mods: int) -> list[Any]:
         _int(index, f + ".index", i, i + 1)
         mod = _int(mod, f + ".mod", -1, mods)
         if pose is not None:
-            pose = tuple(_float(x, f + ".pose") for x in _list(pose, f + ".pose", 3))
+            inf = math.inf  # poses are finite, as every input pose
+            pose = tuple(
+                _float(x, f + ".pose", lo=-inf, hi=inf) for x in _list(pose, f + ".pose", 3)
+            )
+            if not all(math.isfinite(c) for c in pose):
+                raise _bad(f + ".pose", "must be finite")
         recs.append(
             _Receptor(
                 index=i,
@@ -253,8 +265,8 @@ def _receptors(rows: list[Any], mods: int) -> list[Any]:
                 seq_id=_int(seq, f + ".seq_id", 0, 2**31),
                 pose=pose,
                 mod=mod,
-                alpha=_float(alpha, f + ".alpha"),
-                s=_float(s, f + ".s"),
+                alpha=_float(alpha, f + ".alpha", lo=0.0, hi=1.0),
+                s=_float(s, f + ".s", lo=0.0, hi=1.0),
                 t=_float(t, f + ".t"),
                 n=_int(n, f + ".n", 0, 2**62),
                 sensors=_int(sensors, f + ".sensors", 1, mods + 2),
@@ -271,9 +283,12 @@ def _edges(rows: list[Any], recs: list[Any], edge: type[_Edge]) -> list[_Edge]:
         a, b = recs[_int(src, f + ".src", 0, len(recs))], recs[_int(dst, f + ".dst", 0, len(recs))]
         if a is b or b.mod >= 0:
             raise _bad(f + ".dst", "must be a local receptor other than the source")
-        delta, sigma, omega, lam, tau = (_float(x, f) for x in floats)
-        if not sigma > 0.0:
-            raise _bad(f + ".sigma", "must be positive")
+        delta, sigma, tau = (_float(x, f) for x in (floats[0], floats[1], floats[4]))
+        # kept in [0, 1] by the procedure: out of it, an exp's argument turns
+        # positive and Python's math.exp raises OverflowError
+        omega, lam = (_float(x, f, lo=0.0, hi=1.0) for x in floats[2:4])
+        if tau == 0.0:
+            raise _bad(f + ".tau", "must not be 0 (the schedule divides by it)")
         out.append(edge(a, b, delta, sigma, omega, lam, tau))
     return out
 
@@ -321,9 +336,11 @@ def _graph(g: Any, d: dict[str, Any], recs: list[Any], mods: int, params: Params
     g.n_edges = _int(d["n_edges"], "graph.n_edges", 0, 2**62)
     g.n_cross = _int(d["n_cross"], "graph.n_cross", 0, 2**62)
     g.n = _int(d["n"], "graph.n", 0, 2**62)
-    g.H = _float(d["H"], "graph.H")
+    if any(r.n > g.n for r in recs):  # else a firing energy's exp overflows
+        raise _bad("receptors", "count more events than graph.n")
+    g.H = _float(d["H"], "graph.H", lo=0.0, hi=1.0)
     g.seq = _int(d["seq"], "graph.seq", 0, 2**31)
-    g.last_t = _float(d["last_t"], "graph.last_t", inf=True)
+    g.last_t = _float(d["last_t"], "graph.last_t")
     g.imagined_in_row = _int(
         d["imagined_in_row"], "graph.imagined_in_row", 0, params.max_imagined + 1
     )

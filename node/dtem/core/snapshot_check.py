@@ -16,6 +16,11 @@ snapshot's own sizes.
 
 The rules are those the kernels keep: a map the learner wrote passes, and one
 that passes can be fed any stream without reading outside its arrays.
+Floats are not held to ranges (but creation poses, finite as every input
+pose, and the continuity, in [0, 1]): none indexes anything, the kernels'
+arithmetic follows IEEE without raising (numba's numpy error model), and a
+map the learner wrote under extreme parameters (an overflow to inf) must
+still restore.
 """
 
 from __future__ import annotations
@@ -182,14 +187,9 @@ def _check_gs(gs: np.ndarray, params: Params, nrec: int, hwm: int) -> np.ndarray
 
 def _check_gf(gf: np.ndarray) -> None:
     _shape(gf, "gf", (g.NGF,))
-    h, last = float(gf[g.GF_H]), float(gf[g.GF_LAST_T])
-    if not 0.0 <= h <= 1.0:
+    h = float(gf[g.GF_H])
+    if not 0.0 <= h <= 1.0:  # (1 + H) / 2 or H / 2 from 0: never outside
         raise _fail("gf[GF_H]", f"(continuity) must be in [0, 1], got {h}")
-    if math.isnan(last) or last == math.inf:
-        raise _fail("gf[GF_LAST_T]", f"must be a time or -inf, got {last}")
-    for f, name in ((g.GF_NEXT_T, "GF_NEXT_T"), (g.GF_NEXT_EXPECT, "GF_NEXT_EXPECT")):
-        if math.isinf(float(gf[f])):
-            raise _fail(f"gf[{name}]", "must be a time or NaN")
 
 
 def _check_remote_index(ri: object, params: Params, gs: np.ndarray) -> int:
@@ -207,11 +207,8 @@ def _check_remote_index(ri: object, params: Params, gs: np.ndarray) -> int:
 
 def _check_receptors(rf: np.ndarray, ri: np.ndarray, gs: np.ndarray, mods: int) -> np.ndarray:
     """Checks the receptor rows; returns the mask of local receptors."""
-    if not np.all(np.isfinite(rf)):
-        raise _fail("rf", "holds a value that is not finite")
-    for row, name in ((_RF_ALPHA, "RF_ALPHA"), (_RF_S, "RF_S")):
-        if rf[row].size and not np.all((rf[row] >= 0.0) & (rf[row] <= 1.0)):
-            raise _fail(f"rf[{name}]", "must be in [0, 1]")
+    if not np.all(np.isfinite(rf[len(g.SNAPSHOT_RF) :])):
+        raise _fail("rf", "holds a creation pose that is not finite")
     mod = ri[_R["RI_MOD"]]
     _in(mod, "ri[RI_MOD]", -1, mods)
     local: np.ndarray = mod < 0
@@ -262,14 +259,6 @@ def _check_edges(
     s, d = src[live], dst[live]
     if np.any(s == d) or np.any(~local[d]):
         raise _fail("ei[EI_DST]", "must be a local receptor other than the edge's source")
-    floats = ef[:, live]
-    if not np.all(np.isfinite(floats)):
-        raise _fail("ef", "holds a value of a live edge that is not finite")
-    if np.any(floats[g.EF_SIGMA] <= 0.0):
-        raise _fail("ef[EF_SIGMA]", "must be positive")
-    for f in (g.EF_OMEGA, g.EF_LAM):
-        if np.any((floats[f] < 0.0) | (floats[f] > 1.0)):
-            raise _fail(f"ef[{_EF_NAMES[f]}]", "must be in [0, 1]")
     internal = int(local[s].sum())
     if internal != gs[g.G_NEDGES] or s.size - internal != gs[g.G_NCROSS]:
         raise _fail("gs[G_NEDGES]", "and gs[G_NCROSS] do not match the live edges")
@@ -421,8 +410,6 @@ def _check_clusterer(arrays: Mapping[str, np.ndarray], dim: int | None) -> None:
     k = nbr_id.shape[1]
     _shape(nbr_w, "clu_nbr_w", (n, k))
     _shape(deg, "clu_deg", (n,))
-    if not (np.all(np.isfinite(centres)) and np.all(np.isfinite(nbr_w))):
-        raise _fail("clu_centres", "or clu_nbr_w hold a value that is not finite")
     _in(deg, "clu_deg", 0, k + 1)
     _in(nbr_id, "clu_nbr_id", -1, n)
     used = np.arange(k)[None, :] < deg[:, None]
@@ -447,5 +434,3 @@ def _check_window(window: np.ndarray, dim: int | None, params: Params, modality:
     smooth = params.modality(modality).preprocess.smooth
     if window.ndim != 2 or window.shape[0] > smooth or window.shape[1] != dim:
         raise _fail("pre_window", f"has the wrong shape {window.shape}")
-    if not np.all(np.isfinite(window)):
-        raise _fail("pre_window", "holds a value that is not finite")
