@@ -190,3 +190,26 @@ def test_reference_weights_outside_0_1_are_refused() -> None:
     doc["edges"][0][5] = 8.98846567431158e307
     with pytest.raises(CorruptSnapshotError, match="edges"):
         ReferenceLearner.from_bytes(msgpack.packb(doc))
+
+
+def test_nan_in_the_smoothing_window_is_refused() -> None:
+    """Found by the fuzzer once the checks let floats be: a NaN in the
+    window made the next smoothed vector NaN, no centre was nearest, and the
+    clustering kernel linked centre -1 (a write through a negative index)."""
+    window = fuzz.snapshot_array(fuzz.base("snapshot"), "pre_window")
+    window[1, 0] = np.nan
+    with pytest.raises(CorruptSnapshotError, match="pre_window"):
+        Learner.from_bytes(fuzz.resign(fuzz.base("snapshot"), {"pre_window": window}))
+
+
+def test_a_sample_that_overflows_its_scale_is_refused() -> None:
+    """A finite sample over a tiny scale overflowed to inf in preprocessing
+    and would have reached the clustering: refused, the learner unchanged."""
+    from dtem.core import InvalidSampleError, Params
+
+    lrn = Learner(Params(default_modality={"preprocess": {"scale": 1e-300}}), modality="a")
+    lrn.feed_sample(0.0, [1.0, 2.0])
+    before = lrn.to_bytes()
+    with pytest.raises(InvalidSampleError, match="overflows"):
+        lrn.feed_sample(1.0, [1e300, 2.0])
+    assert lrn.to_bytes() == before

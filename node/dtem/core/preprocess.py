@@ -101,18 +101,28 @@ class Preprocessor:
     def transform(self, x: F64) -> F64:
         """The vector of one checked sample, without touching the window."""
         p = self.params
-        if p.kind == "none":
-            return x / p.scale
-        if p.kind == "sectors":
-            r = np.clip(x, 0.0, p.max_range)
-            edges = (np.arange(p.bins + 1) * r.size) // p.bins
-            sums = np.add.reduceat(r, edges[:-1]) if r.size >= p.bins else None
-            if sums is None:
-                raise InvalidSampleError(f"sample has {r.size} values, fewer than {p.bins} sectors")
-            return np.asarray(sums / np.diff(edges) / p.max_range, dtype=np.float64)
+        if p.kind in ("none", "sectors"):
+            # a finite sample over a tiny scale (or sums over a huge range)
+            # can overflow: inf would break the clustering's distances
+            with np.errstate(over="ignore", invalid="ignore"):
+                v = self._scaled(x)
+            if not _all_finite(v):
+                raise InvalidSampleError(f"sample overflows its preprocessing ({p.kind})")
+            return v
         out = np.empty(p.bins, dtype=np.float64)
         _quantiles(x, p.max_range, self._levels, out)
         return out
+
+    def _scaled(self, x: F64) -> F64:
+        p = self.params
+        if p.kind == "none":
+            return np.asarray(x / p.scale, dtype=np.float64)
+        r = np.clip(x, 0.0, p.max_range)
+        edges = (np.arange(p.bins + 1) * r.size) // p.bins
+        sums = np.add.reduceat(r, edges[:-1]) if r.size >= p.bins else None
+        if sums is None:
+            raise InvalidSampleError(f"sample has {r.size} values, fewer than {p.bins} sectors")
+        return np.asarray(sums / np.diff(edges) / p.max_range, dtype=np.float64)
 
     def push(self, v: F64) -> F64:
         """Add ``v`` to the smoothing window and return the smoothed vector."""

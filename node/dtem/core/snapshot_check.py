@@ -16,11 +16,13 @@ snapshot's own sizes.
 
 The rules are those the kernels keep: a map the learner wrote passes, and one
 that passes can be fed any stream without reading outside its arrays.
-Floats are not held to ranges (but creation poses, finite as every input
-pose, and the continuity, in [0, 1]): none indexes anything, the kernels'
-arithmetic follows IEEE without raising (numba's numpy error model), and a
-map the learner wrote under extreme parameters (an overflow to inf) must
-still restore.
+The graph's floats are not held to ranges (but creation poses, finite as
+every input pose, and the continuity, in [0, 1]): none indexes anything, the
+kernels' arithmetic follows IEEE without raising (numba's numpy error model),
+and a map the learner wrote under extreme parameters (an overflow to inf)
+must still restore. The clusterer's centres and window must be finite: a
+NaN distance leaves no nearest centre (the preprocessing refuses a sample
+that would overflow to inf).
 """
 
 from __future__ import annotations
@@ -410,6 +412,9 @@ def _check_clusterer(arrays: Mapping[str, np.ndarray], dim: int | None) -> None:
     k = nbr_id.shape[1]
     _shape(nbr_w, "clu_nbr_w", (n, k))
     _shape(deg, "clu_deg", (n,))
+    if not (np.all(np.isfinite(centres)) and np.all(np.isfinite(nbr_w))):
+        # a NaN distance leaves no nearest centre: the kernel would link -1
+        raise _fail("clu_centres", "or clu_nbr_w hold a value that is not finite")
     _in(deg, "clu_deg", 0, k + 1)
     _in(nbr_id, "clu_nbr_id", -1, n)
     used = np.arange(k)[None, :] < deg[:, None]
@@ -434,3 +439,5 @@ def _check_window(window: np.ndarray, dim: int | None, params: Params, modality:
     smooth = params.modality(modality).preprocess.smooth
     if window.ndim != 2 or window.shape[0] > smooth or window.shape[1] != dim:
         raise _fail("pre_window", f"has the wrong shape {window.shape}")
+    if not np.all(np.isfinite(window)):  # its mean is the clustering's next input
+        raise _fail("pre_window", "holds a value that is not finite")
