@@ -213,3 +213,14 @@ def test_a_sample_that_overflows_its_scale_is_refused() -> None:
     with pytest.raises(InvalidSampleError, match="overflows"):
         lrn.feed_sample(1.0, [1e300, 2.0])
     assert lrn.to_bytes() == before
+
+
+def test_reference_anticipation_set_in_part_is_refused() -> None:
+    """Found by the fuzzer: a reference snapshot whose next_expect was None
+    while next_t was set was accepted, and the next anticipation failed the
+    reference's own assert."""
+    doc = msgpack.unpackb(fuzz.base("reference"), raw=False)
+    assert doc["graph"]["next_t"] is not None
+    doc["graph"]["next_expect"] = None
+    with pytest.raises(CorruptSnapshotError, match="next_t"):
+        ReferenceLearner.from_bytes(msgpack.packb(doc))

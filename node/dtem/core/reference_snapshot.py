@@ -356,6 +356,8 @@ def _graph(g: Any, d: dict[str, Any], recs: list[Any], mods: int, params: Params
         raise _bad("graph.act", "or graph.dream names no receptor (-1)")
     g.L = rec(d["L"], "graph.L")
     g.next_dst = rec(d["next_dst"], "graph.next_dst")
+    if not (g.next_t is None) == (g.next_expect is None) == (g.next_dst is None):
+        raise _bad("graph.next_t", "next_expect and next_dst must be set together, or none")
     bundle = _list(d["bundle"], "graph.bundle")
     if len(bundle) != mods:  # a list for each modality heard, made with its mirrors
         raise _bad("graph.bundle", f"has lists of {len(bundle)} modalities, {mods} known")
