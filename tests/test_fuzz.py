@@ -202,16 +202,20 @@ def test_nan_in_the_smoothing_window_is_refused() -> None:
         Learner.from_bytes(fuzz.resign(fuzz.base("snapshot"), {"pre_window": window}))
 
 
-def test_a_sample_that_overflows_its_scale_is_refused() -> None:
-    """A finite sample over a tiny scale overflowed to inf in preprocessing
-    and would have reached the clustering: refused, the learner unchanged."""
+@pytest.mark.parametrize(("scale", "big"), [(1e-300, 1e300), (1.0, 1e200), (1.0, 4.1e154)])
+def test_a_sample_that_overflows_the_clustering_is_refused(scale: float, big: float) -> None:
+    """Found by the fuzzer (a window value of 4e154 in a snapshot): a finite
+    value whose square overflows made every distance inf, no centre nearest,
+    and the clustering kernel linked centre -1. A sample whose scaled values
+    pass MAX_VALUE (or overflow to inf over a tiny scale) is refused, the
+    learner unchanged."""
     from dtem.core import InvalidSampleError, Params
 
-    lrn = Learner(Params(default_modality={"preprocess": {"scale": 1e-300}}), modality="a")
-    lrn.feed_sample(0.0, [1.0, 2.0])
+    lrn = Learner(Params(default_modality={"preprocess": {"scale": scale}}), modality="a")
+    lrn.feed_sample(0.0, [1e-300, 2e-300])
     before = lrn.to_bytes()
     with pytest.raises(InvalidSampleError, match="overflows"):
-        lrn.feed_sample(1.0, [1e300, 2.0])
+        lrn.feed_sample(1.0, [big, 2.0])
     assert lrn.to_bytes() == before
 
 

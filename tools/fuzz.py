@@ -363,24 +363,31 @@ def check_wire(kind: str, payload: bytes) -> str:
     if not _WIRE:
         _WIRE.append(_WireLearner())
     lrn = _WIRE[0].lrn
-    before = lrn.to_bytes()
-    try:
-        if isinstance(msg, w.SampleRow | w.Sample):
-            lrn.feed_sample(msg.t, msg.x, msg.pose)
-        elif isinstance(msg, w.Samples):
-            for i in range(msg.t.size):
-                lrn.feed_sample(float(msg.t[i]), msg.x[i])
-        elif isinstance(msg, w.Event):
-            lrn.feed_event(msg.t, msg.cls, msg.similarity, msg.pose)
-        elif isinstance(msg, w.ActivityList):
-            hyps = [RemoteHypothesis(h.id, h.seq_id, h.activity) for h in msg.hypotheses]
-            lrn.feed_remote(msg.modality, hyps, t=msg.t)
-    except DtemError:
-        if lrn.to_bytes() != before:
-            raise AssertionError("a refused input changed the map") from None
-        return "refused by the learner"
-    _WIRE.clear()  # accepted: the next example starts from a fresh map
-    return "accepted"
+    feeds: list[Callable[[], object]] = []
+    if isinstance(msg, w.SampleRow | w.Sample):
+        feeds.append(lambda: lrn.feed_sample(msg.t, msg.x, msg.pose))
+    elif isinstance(msg, w.Samples):  # a node queues a batch's rows one by one
+        feeds += [
+            lambda i=i: lrn.feed_sample(float(msg.t[i]), msg.x[i])  # type: ignore[misc]
+            for i in range(msg.t.size)
+        ]
+    elif isinstance(msg, w.Event):
+        feeds.append(lambda: lrn.feed_event(msg.t, msg.cls, msg.similarity, msg.pose))
+    elif isinstance(msg, w.ActivityList):
+        hyps = [RemoteHypothesis(h.id, h.seq_id, h.activity) for h in msg.hypotheses]
+        feeds.append(lambda: lrn.feed_remote(msg.modality, hyps, t=msg.t))
+    outcome = "accepted"
+    for feed in feeds:
+        before = lrn.to_bytes()
+        try:
+            feed()
+        except DtemError:
+            if lrn.to_bytes() != before:
+                raise AssertionError("a refused input changed the map") from None
+            outcome = "refused by the learner"
+    if outcome == "accepted" and feeds:
+        _WIRE.clear()  # it learned: the next example starts from a fresh map
+    return outcome
 
 
 def wire_strategy(kind: str) -> st.SearchStrategy[bytes]:

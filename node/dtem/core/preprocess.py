@@ -20,6 +20,12 @@ __all__ = ["Preprocessor", "check_sample"]
 
 F64 = NDArray[np.float64]
 
+MAX_VALUE = 1e150
+"""Largest magnitude of a clustered value: the clustering squares
+differences and sums them over the dimensions, and beyond this (1e300 a
+square, times thousands of dimensions) the sum overflows to inf, no centre
+is nearest and the kernel has no winner."""
+
 
 @kernel
 def _quantiles(x: F64, max_range: float, levels: F64, out: F64) -> None:
@@ -39,6 +45,15 @@ def _quantiles(x: F64, max_range: float, levels: F64, out: F64) -> None:
         if gamma >= 0.5:
             res = b - diff * (1.0 - gamma)
         out[i] = res / max_range
+
+
+@kernel
+def _within(x: F64, bound: float) -> bool:
+    """Every value of ``x`` in ``[-bound, bound]`` (so none NaN or inf)."""
+    for v in x:  # noqa: SIM110 (a loop numba compiles to a tight scan)
+        if not abs(v) <= bound:
+            return False
+    return True
 
 
 @kernel
@@ -106,8 +121,11 @@ class Preprocessor:
             # can overflow: inf would break the clustering's distances
             with np.errstate(over="ignore", invalid="ignore"):
                 v = self._scaled(x)
-            if not _all_finite(v):
-                raise InvalidSampleError(f"sample overflows its preprocessing ({p.kind})")
+            if not _within(v, MAX_VALUE):
+                raise InvalidSampleError(
+                    f"sample overflows its preprocessing ({p.kind}): "
+                    f"a value beyond {MAX_VALUE:g} after scaling"
+                )
             return v
         out = np.empty(p.bins, dtype=np.float64)
         _quantiles(x, p.max_range, self._levels, out)

@@ -142,14 +142,15 @@ def _float(
     v: object, field: str, *, lo: float | None = None, hi: float | None = None, none: bool = False
 ) -> Any:
     """A float: any (inf and NaN too: no float indexes anything, and a map
-    the learner wrote under extreme parameters may hold them), or one in
-    ``[lo, hi]`` where the procedure keeps it there (no NaN then)."""
+    the learner wrote under extreme parameters may hold them), or NaN or one
+    in ``[lo, hi]`` where the procedure keeps it there (a finite value out
+    of it can make an exp's argument large and positive: OverflowError)."""
     if v is None and none:
         return None
     if not isinstance(v, float | int) or isinstance(v, bool):
         raise _bad(field, f"must be a number, got {type(v).__name__}")
     f = float(v)
-    if (lo is not None and not f >= lo) or (hi is not None and not f <= hi):
+    if (lo is not None and f < lo) or (hi is not None and f > hi):  # NaN passes
         raise _bad(field, f"must be in [{lo}, {hi}], got {f}")
     return f
 

@@ -37,6 +37,7 @@ from . import graph as g
 from .errors import CorruptSnapshotError
 from .inputs import MAX_CLASS
 from .params import Params
+from .preprocess import MAX_VALUE
 
 __all__ = ["ARRAY_KINDS", "check"]
 
@@ -412,9 +413,9 @@ def _check_clusterer(arrays: Mapping[str, np.ndarray], dim: int | None) -> None:
     k = nbr_id.shape[1]
     _shape(nbr_w, "clu_nbr_w", (n, k))
     _shape(deg, "clu_deg", (n,))
-    if not (np.all(np.isfinite(centres)) and np.all(np.isfinite(nbr_w))):
-        # a NaN distance leaves no nearest centre: the kernel would link -1
-        raise _fail("clu_centres", "or clu_nbr_w hold a value that is not finite")
+    if not (np.all(np.abs(centres) <= MAX_VALUE) and np.all(np.isfinite(nbr_w))):
+        # a NaN or inf distance leaves no nearest centre: the kernel would link -1
+        raise _fail("clu_centres", f"or clu_nbr_w hold a value beyond {MAX_VALUE:g} or NaN")
     _in(deg, "clu_deg", 0, k + 1)
     _in(nbr_id, "clu_nbr_id", -1, n)
     used = np.arange(k)[None, :] < deg[:, None]
@@ -439,5 +440,5 @@ def _check_window(window: np.ndarray, dim: int | None, params: Params, modality:
     smooth = params.modality(modality).preprocess.smooth
     if window.ndim != 2 or window.shape[0] > smooth or window.shape[1] != dim:
         raise _fail("pre_window", f"has the wrong shape {window.shape}")
-    if not np.all(np.isfinite(window)):  # its mean is the clustering's next input
-        raise _fail("pre_window", "holds a value that is not finite")
+    if not np.all(np.abs(window) <= MAX_VALUE):  # its mean is the clustering's next input
+        raise _fail("pre_window", f"holds a value beyond {MAX_VALUE:g} or NaN")
