@@ -228,3 +228,17 @@ def test_reference_anticipation_set_in_part_is_refused() -> None:
     doc["graph"]["next_expect"] = None
     with pytest.raises(CorruptSnapshotError, match="next_t"):
         ReferenceLearner.from_bytes(msgpack.packb(doc))
+
+
+def test_an_event_count_past_2_31_restores() -> None:
+    """Found by the fuzzer: the event counter G_N (a node may run for months)
+    is copied into receptors as RF_N, a float the snapshot stores in ri; the
+    int32 bound of ri's index rows refused it once past 2**31."""
+    from dtem.core import graph as g
+
+    lrn = Learner(modality="a")
+    lrn._g.gs[g.G_N] = 2**31 + 5  # as after 2**31 events
+    lrn.feed_events([1.0, 2.0, 3.0], [0, 1, 0], [0.9, 0.9, 0.9])
+    assert lrn._g.rf[g.RF_N, : lrn._g.n_receptors].max() > 2**31
+    data = lrn.to_bytes()
+    assert Learner.from_bytes(data).to_bytes() == data

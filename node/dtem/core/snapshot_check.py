@@ -136,7 +136,9 @@ def check(
     _shape(ri, "ri", (len(g.SNAPSHOT_RI), nrec))
     _shape(ef, "ef", (g.NEF, hwm))
     _shape(ei, "ei", (g.NEI, hwm))
-    for name, a in (("ri", ri), ("ei", ei)):
+    # RF_N, an event count kept as a float, is no index: it may pass 2**31
+    ints = np.delete(ri, _R["RF_N"], axis=0)
+    for name, a in (("ri", ints), ("ei", ei)):
         if a.size and (int(a.min()) < -1 or int(a.max()) >= _I32):
             raise _fail(name, "holds values out of range (int32 indices, -1 for none)")
     if nrec + 1 > g.MAX_RECORDS or hwm + 1 > g.MAX_RECORDS:
@@ -168,7 +170,7 @@ def _check_gs(gs: np.ndarray, params: Params, nrec: int, hwm: int) -> np.ndarray
     if gs[g.G_NREC] != nrec or gs[g.G_HWM] != hwm:
         raise CorruptSnapshotError("snapshot counts do not match its arrays (G_NREC, G_HWM)")
     ranges = {
-        g.G_N: (0, 2**62),
+        g.G_N: (0, 2**53),  # receptors hold it as a float (RF_N): exact up to here
         g.G_L: (-1, nrec - 1),
         g.G_SEQ: (0, _I32 - 1),
         g.G_ACT_N: (0, params.m_keep),
