@@ -242,3 +242,13 @@ def test_an_event_count_past_2_31_restores() -> None:
     assert lrn._g.rf[g.RF_N, : lrn._g.n_receptors].max() > 2**31
     data = lrn.to_bytes()
     assert Learner.from_bytes(data).to_bytes() == data
+
+
+def test_a_sample_count_at_the_bound_restores_and_past_it_is_refused() -> None:
+    """Found by the fuzzer: a hostile snapshot's sample count at 2**63 - 1
+    was accepted, counted on past what an int64 holds, and the map it wrote
+    was refused. Counters are read up to 2**62, room to count on forever."""
+    data = fuzz.resign(fuzz.base("snapshot"), samples=2**62)
+    assert Learner.from_bytes(data).samples == 2**62
+    with pytest.raises(CorruptSnapshotError, match="field samples"):
+        Learner.from_bytes(fuzz.resign(fuzz.base("snapshot"), samples=2**63 - 1))

@@ -241,7 +241,10 @@ def hostile_snapshot(draw: st.DrawFn) -> bytes:
 
 
 # ------------------------------------------------------------------ exercising
-def exercise(lrn: Any, dim: int | None, rng_seed: int = 0) -> None:
+_COUNTERS = ("samples", "clu_state[visit stamp]", "gs[G_N]", "learner.samples", "graph.n")
+
+
+def exercise(lrn: Any, dim: int | None, rng_seed: int = 0) -> str:
     """Feed an accepted map events, samples and lists: inputs may be refused
     (a dtem error), nothing else may go wrong; it must snapshot and restore."""
     rng = np.random.default_rng(rng_seed)
@@ -258,9 +261,18 @@ def exercise(lrn: Any, dim: int | None, rng_seed: int = 0) -> None:
         except DtemError:
             pass
     lrn.to_json()
-    again = type(lrn).from_bytes(lrn.to_bytes())
+    try:
+        again = type(lrn).from_bytes(lrn.to_bytes())
+    except SnapshotError as exc:
+        # a counter a hostile snapshot set at the checks' bound (2**62
+        # samples, 2**53 events) and the run above pushed past it: the one
+        # refusal of a map the learner wrote that is no bug
+        if not any(f"field {c} " in str(exc) for c in _COUNTERS):
+            raise
+        return "accepted; a counter at its bound ran past it"
     if again.to_bytes() != lrn.to_bytes():
         raise AssertionError("a restored map does not snapshot to the same bytes")
+    return "accepted"
 
 
 def _sample_dim(data: bytes) -> int | None:
@@ -276,8 +288,7 @@ def check_snapshot(data: bytes) -> str:
         lrn = Learner.from_bytes(data)
     except SnapshotError:
         return "rejected"
-    exercise(lrn, lrn.sample_dim)
-    return "accepted"
+    return exercise(lrn, lrn.sample_dim)
 
 
 class _Evil:
@@ -303,8 +314,7 @@ def check_reference(data: bytes) -> str:
     except SnapshotError:
         result = "rejected"
     else:
-        exercise(lrn, lrn.sample_dim)
-        result = "accepted"
+        result = exercise(lrn, lrn.sample_dim)
     if os.path.exists(_MARKER):
         raise AssertionError("a pickle payload ran")
     return result

@@ -210,7 +210,7 @@ def _learner(lrn: ReferenceLearner, d: dict[str, Any]) -> None:
     lrn.last_time = _float(d["last_time"], "learner.last_time", none=True)
     if lrn.last_time is not None and not math.isfinite(lrn.last_time):
         raise _bad("learner.last_time", "must be finite (an input's time)")
-    lrn.samples = _int(d["samples"], "learner.samples", 0, 2**63)
+    lrn.samples = _int(d["samples"], "learner.samples", 0, 2**62 + 1)
     window = _list(d["window"], "learner.window")
     p = lrn.params.modality(lrn.modality).preprocess
     if len(window) > p.smooth:
@@ -336,7 +336,7 @@ def _graph(g: Any, d: dict[str, Any], recs: list[Any], mods: int, params: Params
     g.n_local = _int(d["n_local"], "graph.n_local", n_local, n_local + 1)
     g.n_edges = _int(d["n_edges"], "graph.n_edges", 0, 2**62)
     g.n_cross = _int(d["n_cross"], "graph.n_cross", 0, 2**62)
-    g.n = _int(d["n"], "graph.n", 0, 2**62)
+    g.n = _int(d["n"], "graph.n", 0, 2**62 + 1)
     if any(r.n > g.n for r in recs):  # else a firing energy's exp overflows
         raise _bad("receptors", "count more events than graph.n")
     g.H = _float(d["H"], "graph.H", lo=0.0, hi=1.0)

@@ -159,7 +159,7 @@ def check(
     last = state.get("last_time")
     if last is not None and not (isinstance(last, float | int) and math.isfinite(last)):
         raise _fail("last_time", f"must be a finite number or None, got {last!r}")
-    _int(state.get("samples"), "samples", 0, 2**63 - 1)
+    _int(state.get("samples"), "samples", 0, 2**62)  # room to count on, in an int64
 
 
 def _check_gs(gs: np.ndarray, params: Params, nrec: int, hwm: int) -> np.ndarray:
@@ -397,8 +397,8 @@ def _check_clusterer(arrays: Mapping[str, np.ndarray], dim: int | None) -> None:
     n = int(state[0])
     _int(n, "clu_state[n_centres]", 0, _I32)
     _int(int(state[1]), "clu_state[prev_winner]", -1, n - 1)
-    # the stamp grows by one a sample: room for 2**40 more before int64 wraps
-    _int(int(state[2]), "clu_state[visit stamp]", 0, 2**63 - 2**40)
+    # the stamp grows by one a sample: room for 2**62 more before int64 wraps
+    _int(int(state[2]), "clu_state[visit stamp]", 0, 2**62)
     if n == 0:
         return
     if dim is None:
