@@ -322,20 +322,21 @@ def check_reference(data: bytes) -> str:
 
 # ------------------------------------------------------------------ wire messages
 def _messages() -> dict[str, bytes]:
+    # times after the wire learner's last (200 s): a good message is learned
     x = np.linspace(0.5, 5.0, 36).astype(np.float32)
     hyp = w.HypothesisEntry(id=1, seq_id=0, activity=0.8)
     return {
-        "sample": w.encode(w.Sample(t=10.0, x=x, pose=(1.0, 2.0, 0.5), seq=3)),
+        "sample": w.encode(w.Sample(t=1000.0, x=x, pose=(1.0, 2.0, 0.5), seq=3)),
         "samples": w.encode(
-            w.Samples(t=np.array([10.0, 10.1]), x=np.stack([x, x]), pose=None, seq=3)
+            w.Samples(t=np.array([1000.0, 1000.1]), x=np.stack([x, x]), pose=None, seq=3)
         ),
-        "event": w.encode(w.Event(t=10.0, cls=3, similarity=0.9)),
-        "landmark": w.encode(w.Landmark(t=10.0, label="door")),
+        "event": w.encode(w.Event(t=1000.0, cls=3, similarity=0.9)),
+        "landmark": w.encode(w.Landmark(t=1000.0, label="door")),
         "activity": w.encode(
-            w.ActivityList(modality="b", seq=0, t=10.0, receptors=5, hypotheses=[hyp])
+            w.ActivityList(modality="b", seq=0, t=1000.0, receptors=5, hypotheses=[hyp])
         ),
         "prediction": w.encode(
-            w.Prediction(modality="b", t=10.0, id=1, seq_id=0, cls=2, activity=0.5, kept=True)
+            w.Prediction(modality="b", t=1000.0, id=1, seq_id=0, cls=2, activity=0.5, kept=True)
         ),
     }
 
