@@ -252,3 +252,14 @@ def test_a_sample_count_at_the_bound_restores_and_past_it_is_refused() -> None:
     assert Learner.from_bytes(data).samples == 2**62
     with pytest.raises(CorruptSnapshotError, match="field samples"):
         Learner.from_bytes(fuzz.resign(fuzz.base("snapshot"), samples=2**63 - 1))
+
+
+@pytest.mark.parametrize("sigma", [0.0, -0.0, 1e-200])
+def test_a_reference_edge_whose_2_sigma_squared_is_0_is_refused(sigma: float) -> None:
+    """Found by the fuzzer: a reference edge with σ = 0 (or so small that 2σ²
+    underflows to 0) was accepted and the next event raised
+    ZeroDivisionError in the edge's activity."""
+    doc = msgpack.unpackb(fuzz.base("reference"), raw=False)
+    doc["edges"][0][3] = sigma
+    with pytest.raises(CorruptSnapshotError, match="sigma"):
+        ReferenceLearner.from_bytes(msgpack.packb(doc))

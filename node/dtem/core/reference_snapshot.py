@@ -290,6 +290,8 @@ def _edges(rows: list[Any], recs: list[Any], edge: type[_Edge]) -> list[_Edge]:
         omega, lam = (_float(x, f, lo=0.0, hi=1.0) for x in floats[2:4])
         if tau == 0.0:
             raise _bad(f + ".tau", "must not be 0 (the schedule divides by it)")
+        if sigma == sigma and not 2.0 * sigma * sigma > 0.0:  # NaN passes, raising nothing
+            raise _bad(f + ".sigma", "must be positive (an edge's activity divides by 2σ²)")
         out.append(edge(a, b, delta, sigma, omega, lam, tau))
     return out
 
