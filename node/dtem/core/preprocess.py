@@ -20,6 +20,12 @@ __all__ = ["Preprocessor", "check_sample"]
 
 F64 = NDArray[np.float64]
 
+MAX_VALUE = 1e150
+"""Largest magnitude of a clustered value: the clustering squares
+differences and sums them over the dimensions, and beyond this (1e300 a
+square, times thousands of dimensions) the sum overflows to inf, no centre
+is nearest and the kernel has no winner."""
+
 
 @kernel
 def _quantiles(x: F64, max_range: float, levels: F64, out: F64) -> None:
@@ -39,6 +45,15 @@ def _quantiles(x: F64, max_range: float, levels: F64, out: F64) -> None:
         if gamma >= 0.5:
             res = b - diff * (1.0 - gamma)
         out[i] = res / max_range
+
+
+@kernel
+def _within(x: F64, bound: float) -> bool:
+    """Every value of ``x`` in ``[-bound, bound]`` (so none NaN or inf)."""
+    for v in x:  # noqa: SIM110 (a loop numba compiles to a tight scan)
+        if not abs(v) <= bound:
+            return False
+    return True
 
 
 @kernel
@@ -101,18 +116,31 @@ class Preprocessor:
     def transform(self, x: F64) -> F64:
         """The vector of one checked sample, without touching the window."""
         p = self.params
-        if p.kind == "none":
-            return x / p.scale
-        if p.kind == "sectors":
-            r = np.clip(x, 0.0, p.max_range)
-            edges = (np.arange(p.bins + 1) * r.size) // p.bins
-            sums = np.add.reduceat(r, edges[:-1]) if r.size >= p.bins else None
-            if sums is None:
-                raise InvalidSampleError(f"sample has {r.size} values, fewer than {p.bins} sectors")
-            return np.asarray(sums / np.diff(edges) / p.max_range, dtype=np.float64)
+        if p.kind in ("none", "sectors"):
+            # a finite sample over a tiny scale (or sums over a huge range)
+            # can overflow: inf would break the clustering's distances
+            with np.errstate(over="ignore", invalid="ignore"):
+                v = self._scaled(x)
+            if not _within(v, MAX_VALUE):
+                raise InvalidSampleError(
+                    f"sample overflows its preprocessing ({p.kind}): "
+                    f"a value beyond {MAX_VALUE:g} after scaling"
+                )
+            return v
         out = np.empty(p.bins, dtype=np.float64)
         _quantiles(x, p.max_range, self._levels, out)
         return out
+
+    def _scaled(self, x: F64) -> F64:
+        p = self.params
+        if p.kind == "none":
+            return np.asarray(x / p.scale, dtype=np.float64)
+        r = np.clip(x, 0.0, p.max_range)
+        edges = (np.arange(p.bins + 1) * r.size) // p.bins
+        sums = np.add.reduceat(r, edges[:-1]) if r.size >= p.bins else None
+        if sums is None:
+            raise InvalidSampleError(f"sample has {r.size} values, fewer than {p.bins} sectors")
+        return np.asarray(sums / np.diff(edges) / p.max_range, dtype=np.float64)
 
     def push(self, v: F64) -> F64:
         """Add ``v`` to the smoothing window and return the smoothed vector."""
