@@ -150,35 +150,31 @@ class LandmarkClient:
         During a log replay that is the log's clock, so a landmark lands among
         the samples it belongs to; None when no node has seen a sample yet.
         """
-        from dtem import schemas as w
-        from dtem.core.errors import InputError
-        from dtem.mesh import keys
-
         self._pump(until=self._q.empty, timeout=0.05)  # what came meanwhile
         times = list(self.times.values())
-        for r in self.tp.get(keys.status(self.mesh, "*"), timeout=self.timeout):
-            if not r.ok:
-                continue
-            try:
-                st = w.decode(r.payload, (w.Status,), max_size=None)
-            except InputError:
-                continue
+        for st in self._statuses("*"):
             times += [t for t in (st.last_sample_t, st.t) if t is not None]
         return max(times) if times else None
 
     def known_labels(self) -> set[str]:
         """The labels the landmark node has learned (its status, asked now)."""
+        return {label for st in self._statuses(self.modality) for label in st.labels}
+
+    def _statuses(self, modality: str) -> list[Any]:
+        """The status of every node of ``modality`` (``*``: all), asked now;
+        replies that do not decode are skipped."""
         from dtem import schemas as w
         from dtem.core.errors import InputError
         from dtem.mesh import keys
 
-        out: set[str] = set()
-        for r in self.tp.get(keys.status(self.mesh, self.modality), timeout=self.timeout):
-            if r.ok:
-                try:
-                    out |= set(w.decode(r.payload, (w.Status,), max_size=None).labels)
-                except InputError:
-                    continue
+        out = []
+        for r in self.tp.get(keys.status(self.mesh, modality), timeout=self.timeout):
+            if not r.ok:
+                continue
+            try:
+                out.append(w.decode(r.payload, (w.Status,), max_size=None))
+            except InputError:
+                continue
         return out
 
     def give(
