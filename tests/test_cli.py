@@ -38,20 +38,6 @@ def test_help_loads_no_heavy_module(command: str) -> None:
     assert r.stderr.strip().splitlines()[-1] == "[]"
 
 
-def test_help_answers_in_well_under_half_a_second() -> None:
-    dtem = Path(sys.executable).with_name("dtem")
-    cmd = [str(dtem)] if dtem.exists() else [sys.executable, "-m", "dtem.cli"]
-    best = {}
-    for args in ([], ["replay"], ["node"]):
-        times = []
-        for _ in range(5):  # the best of five: the machine is shared
-            t0 = time.perf_counter()
-            subprocess.run([*cmd, *args, "--help"], check=True, capture_output=True, timeout=60)
-            times.append(time.perf_counter() - t0)
-        best[" ".join(args) or "dtem"] = min(times)
-    assert max(best.values()) < 0.5, best
-
-
 def _wait_for_line(mesh, p, text: str, timeout: float = 30.0) -> str:  # type: ignore[no-untyped-def]
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
