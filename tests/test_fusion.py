@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from dtem.core import Learner, Params, Update
 from dtem.core.fusion import run_fused
-from dtem.core.types import Hypothesis
+from dtem.core.reference import ReferenceLearner
+from dtem.core.types import Hypothesis, RemoteHypothesis
 
 
 class Recorder:
@@ -64,3 +66,34 @@ def test_run_fused_makes_cross_edges_and_is_deterministic():
         runs.append(({m: lr.to_bytes() for m, lr in lrns.items()}, ups))
         assert all(lr.stats()["cross_edges"] > 0 for lr in lrns.values())
     assert runs[0] == runs[1]
+
+
+def _aliased_route(learner, cross_agreement: float) -> list[int]:
+    """Modality ``a`` sees places P and Q alike (classes 1..5); ``b`` tells
+    them apart (its receptors 10.. at P, 20.. at Q), sure of both (0.9).
+    Three passes through P teach ``a`` the sequence and its context; then a
+    pass through Q. Returns how many receptors ``a`` made on each pass."""
+    p = Params(cross_agreement=cross_agreement)
+    lrn = learner(p, modality="a")
+    made = []
+    t = 0.0
+    for place in (10, 10, 10, 20):
+        n = 0
+        for k in range(1, 6):
+            lrn.feed_remote("b", [RemoteHypothesis(place + k, 1, 0.9, 1)], t - 0.1)
+            u = lrn.feed_event(t, k, 1.0)
+            n += u.created is not None
+            t += 1.0
+        made.append(n)
+        t += 30.0
+    return made
+
+
+@pytest.mark.parametrize("learner", [Learner, ReferenceLearner])
+def test_another_modality_tells_an_aliased_place_apart(learner) -> None:
+    """A place recognised by its own sequence, where a sure modality's cross
+    edges say "not here", is a new place (change 7); off, it is recognised."""
+    on, off = _aliased_route(learner, 0.25), _aliased_route(learner, 0.0)
+    assert on[1:3] == off[1:3] == [0, 0]  # P recognised once learned, either way
+    assert off[3] == 0  # the rule off: Q taken for P
+    assert on[3] > 0  # on: Q gets receptors of its own

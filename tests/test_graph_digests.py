@@ -61,10 +61,19 @@ PER_CALL = {
         "b188104c3598ac3900f576d86f32c24eadf61472d76d6dfdc212e7474aa37111",
     ),
 }
-FUSED = (
-    "de6eb038d7554de7f90242a5dbab98d2e717db671d65cf0cd38bda8da9af3802",
-    "0c3d37a7609ce0a7d94039dd8209b6ba25729adfebb84002f989403070f0cf74",
-)
+# fused, by the fusion rule: 0.0 is the rule before the cross-modal veto
+# (change 7), whose digests these are from before it; 0.25, its default,
+# recorded when it came
+FUSED = {
+    0.0: (
+        "de6eb038d7554de7f90242a5dbab98d2e717db671d65cf0cd38bda8da9af3802",
+        "0c3d37a7609ce0a7d94039dd8209b6ba25729adfebb84002f989403070f0cf74",
+    ),
+    0.25: (
+        "3a3719725cec6dc138aa0eba11607ee6b385b450f0a4ddc02bf775b2e9f79bbf",
+        "7685f9a3299fd2d6e328e80db7571a2d2b006387d07efdbc7184141e6358b668",
+    ),
+}
 
 
 @pytest.mark.parametrize("receptors", sorted(BATCH))
@@ -109,9 +118,13 @@ def _fused_stream(
         yield i * 0.25, samples, (float(place), 0.0, 0.0)
 
 
-def test_fused_learners_give_the_recorded_updates_and_snapshots() -> None:
+@pytest.mark.parametrize("agreement", sorted(FUSED))
+def test_fused_learners_give_the_recorded_updates_and_snapshots(agreement: float) -> None:
     p = Params.model_validate(
-        {"default_modality": {"preprocess": {"kind": "quantiles", "bins": 18, "max_range": 10}}}
+        {
+            "default_modality": {"preprocess": {"kind": "quantiles", "bins": 18, "max_range": 10}},
+            "cross_agreement": agreement,
+        }
     )
     lrns = {m: Learner(p, modality=m) for m in "ab"}
     ups = run_fused(lrns, _fused_stream())
@@ -120,4 +133,4 @@ def test_fused_learners_give_the_recorded_updates_and_snapshots() -> None:
     assert any(u.hypotheses and u.created is None for u in ups["a"])  # recognition
     all_ups = [u for m in sorted(ups) for u in ups[m]]
     snaps = [lrns[m].to_bytes() for m in sorted(lrns)]
-    assert _digest(all_ups, snaps) == FUSED
+    assert _digest(all_ups, snaps) == FUSED[agreement]

@@ -219,6 +219,14 @@ class Params(_Frozen):
     kappa_x: float = Field(1.3, ge=0.0, description="maximal additive influence of cross edges")
     c_xd: float = Field(0.1, ge=0.0, le=1.0, description="inactive cross-edge decay")
     bundle: int = Field(3, ge=1, le=64, description="B: cross-edge bundle, lists back in time")
+    cross_agreement: float = Field(
+        0.25,
+        ge=0.0,
+        le=1.0,
+        description="a receptor its own modality recognises is a new place when another "
+        "modality, sure where it is, has cross edges into it and none brings this much "
+        "activity (aliased here, told apart there; docs/algorithm.md change 7); 0: off",
+    )
     max_modalities: int = Field(16, ge=1, le=256, description="remote modalities a node fuses")
     # anticipation
     anticipation: bool = Field(True, description="imagine missed events (ALGORITHM §4)")

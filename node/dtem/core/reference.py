@@ -178,6 +178,21 @@ class _Graph:
             self.n_edges -= 1
 
     # activity ---------------------------------------------------------------
+    def _contradicted(self, r: _Receptor) -> bool:
+        """Whether a modality sure where it is (a mirror of its bundle at
+        ``alpha_high``) has cross edges into ``r`` and none brings
+        ``cross_agreement`` of activity (docs/algorithm.md, change 7)."""
+        p = self.p
+        if p.cross_agreement <= 0.0:
+            return False
+        for mod, remembered in enumerate(self.bundle):
+            if not any(m.alpha >= p.alpha_high for m in remembered):
+                continue
+            cross = [e for e in r.ins if e.src.mod == mod]
+            if cross and not any(e.activity(p) > p.cross_agreement for e in cross):
+                return True
+        return False
+
     def _stimulate(self, r: _Receptor, s: float) -> tuple[float, _Edge | None, int]:
         """Step 2's activity of ``r``: returns (α, E*, X-per-modality count)."""
         p = self.p
@@ -306,7 +321,7 @@ class _Graph:
         if self.L is not None and t - self.L.t > p.max_delay:
             self.L = None
         if s > p.alpha_high:
-            recognised = a0 is not None and a0.alpha >= p.alpha_high
+            recognised = a0 is not None and a0.alpha >= p.alpha_high and not self._contradicted(a0)
             if recognised:
                 assert a0 is not None
                 if self.L is not None:

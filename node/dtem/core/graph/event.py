@@ -15,6 +15,7 @@ import numpy as np
 from .._jit import inlined
 from .._prefetch import prefetch2
 from .activity import _charged_activity, _idle_activity, _insert_act, _stimulate
+from .agreement import _contradicted
 from .anticipation import _schedule
 from .classes import _class_block, _join_class
 from .edges import _create_edge, _edge_activity, _remove_decayed
@@ -53,6 +54,7 @@ from .layout import (
     OI_FIXED,
     OI_NHYP,
     OI_RECEPTORS,
+    P_AGREE,
     P_AHIGH,
     P_ALOW,
     P_CD,
@@ -215,7 +217,7 @@ def _continuity(rf, ri, rl, ef, ei, gs, gf, pf, a0, o0):
 
 
 @inlined
-def _acquisition(rf, ri, rl, ef, ei, cls_tab, members, gs, pf, t, k, s, has_pose, a0, o0):
+def _acquisition(rf, ri, rl, ef, ei, cls_tab, members, gs, pf, t, k, s, has_pose, a0, o0, vetoed):
     """Step 5: a confident event joins the run to what it recognised, or,
     not recognised, becomes a new receptor; returns it, or -1. A pause longer
     than ``max_delay`` ends the run."""
@@ -224,7 +226,7 @@ def _acquisition(rf, ri, rl, ef, ei, cls_tab, members, gs, pf, t, k, s, has_pose
     if gs[G_L] >= 0 and t - rf[RF_T, gs[G_L]] > pf[P_MAXDELAY]:
         gs[G_L] = -1
     if s > a_high:
-        if a0 >= 0 and rf[RF_ALPHA, a0] >= a_high:
+        if a0 >= 0 and rf[RF_ALPHA, a0] >= a_high and not vetoed:
             if gs[G_L] >= 0:
                 _create_edge(rf, ri, rl, ef, ei, gs, pf, gs[G_L], a0, pf[P_OMEGA0])
             gs[G_L] = -1
@@ -328,7 +330,15 @@ def _event(
     if a0 >= 0:
         _adaptation(rf, ri, ef, ei, gs, pf, s, a0)
     _continuity(rf, ri, rl, ef, ei, gs, gf, pf, a0, o0)
-    created = _acquisition(rf, ri, rl, ef, ei, cls_tab, members, gs, pf, t, k, s, has_pose, a0, o0)
+    vetoed = (
+        a0 >= 0
+        and pf[P_AGREE] > 0.0
+        and gs[G_NMODS] > 0
+        and _contradicted(rf, ri, ef, ei, gs, pf, pi, a0)
+    )
+    created = _acquisition(
+        rf, ri, rl, ef, ei, cls_tab, members, gs, pf, t, k, s, has_pose, a0, o0, vetoed
+    )
     target = created if created >= 0 else a0
     if target >= 0:
         _cross_edge_creation(rf, ri, rl, ef, ei, gs, pf, pi, target)

@@ -120,7 +120,8 @@ P_MARGIN = 17  # anticipation margin, in σ
 P_MAXDELAY = 18  # no edge across a longer pause
 P_QSKIP = 19  # idle_input_skip(ε), derived
 P_LATE = 20  # √(2·P_QSKIP)·(1 + LATE_MARGIN), derived (readahead.py)
-NPF = 21
+P_AGREE = 21  # cross_agreement: a sure modality's support a recognition needs
+NPF = 22
 
 # --------------------------------------------------- int parameters ``pi``
 PI_M = 0  # M, entries kept in ACT

@@ -18,6 +18,7 @@ from .layout import (
     G_FIXED,
     NPF,
     NPI,
+    P_AGREE,
     P_AHIGH,
     P_ALOW,
     P_CA,
@@ -90,6 +91,7 @@ def float_params(p: Params) -> np.ndarray:
         P_MAXDELAY: p.max_delay,
         P_QSKIP: q_skip,
         P_LATE: math.sqrt(2.0 * q_skip) * (1.0 + LATE_MARGIN),
+        P_AGREE: p.cross_agreement,
     }
     return named_vector(fields, NPF, np.float64)
 
