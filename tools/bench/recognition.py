@@ -92,7 +92,7 @@ def run_dtem(log: Path) -> dict[str, Any]:
         right: set[str] = set()
         for rank, c in enumerate(cands):
             j = born.get(c.receptor)
-            if c.verified and j is not None and ev._same_pose(truth.poses[i], truth.poses[j]):
+            if c.verified and j is not None and ev.same_pose(truth.poses[i], truth.poses[j]):
                 right.update(c.sources)
                 right.add("any")
                 if rank == 0:
@@ -119,9 +119,9 @@ def run_dtem(log: Path) -> dict[str, Any]:
 def run_baseline(scans: list[Any], queries: list[int], k: int = 5) -> dict[str, Any]:
     from dtem.tools import evaluate as ev
 
-    desc = ev.sector_descriptors(ev._stack_ranges(scans))
+    desc = ev.sector_descriptors(ev.stack_ranges(scans))
     t = np.array([s.t for s in scans])
-    verifier = ev._ScanVerifier(scans)
+    verifier = ev.ScanVerifier(scans)
     times: list[float] = []
     for i in queries:
         end = int(np.searchsorted(t, t[i] - ev.MIN_AGE, side="left"))
