@@ -32,7 +32,7 @@ def last_time(rrd: Path) -> float:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from dtem.tools.dashboard import _free_port, _wait_port, rerun_binary
+    from dtem.tools.dashboard import free_port, rerun_binary, wait_port
     from rerun.experimental import ViewerClient
 
     p = argparse.ArgumentParser(prog="dashboard_shot", description=__doc__)
@@ -40,7 +40,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("png", type=Path)
     p.add_argument("--size", default="1600x1000", help="window size in points")
     args = p.parse_args(argv)
-    port = _free_port()
+    port = free_port()
     env = dict(os.environ)
     env.setdefault("WGPU_BACKEND", "vulkan")
     viewer = subprocess.Popen(
@@ -49,7 +49,7 @@ def main(argv: list[str] | None = None) -> int:
         env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
     )  # fmt: skip
     try:
-        _wait_port(port, viewer, 60.0)
+        wait_port(port, viewer, 60.0)
         client = ViewerClient.connect(f"rerun+http://127.0.0.1:{port}/proxy")
         client.open(str(args.rrd.resolve()))
         t = last_time(args.rrd)

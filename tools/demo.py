@@ -231,7 +231,7 @@ def run_demo(
 ) -> DemoResult:
     """Run the demo; returns its figures. Raises :class:`ToolError` on failure,
     after ending every process it started."""
-    from dtem.tools.dashboard import Dashboard, _free_port, recording
+    from dtem.tools.dashboard import Dashboard, free_port, recording
     from dtem.tools.evaluate import evaluate
     from dtem.tools.landmark import LandmarkClient
     from dtem.tools.publish import log_steps
@@ -257,7 +257,7 @@ def run_demo(
 
     with tempfile.TemporaryDirectory(prefix="dtem-demo-") as tmps, _Interrupt().installed() as intr:
         tmp = Path(tmps)
-        port = _free_port()
+        port = free_port()
         ep = f"tcp/127.0.0.1:{port}"
         tp = ZenohTransport(open_session(loopback_options(port, listen=True)))
         procs = _Procs(tmp)

@@ -1,94 +1,25 @@
-"""``dtem dashboard``: watch a mesh in Rerun.
-
-Subscribes to ``dtem/M/**`` and logs, on the stream's clock (timeline ``t``,
-seconds) and on each modality's event counter (``event``):
-
-===============================  ==========================================================
-entity                           what
-===============================  ==========================================================
-``/<mod>/graph``                 the map: receptors (at their creation pose when known,
-                                 labelled with landmark names) and edges, fetched from the
-                                 node's ``map`` queryable every ``--graph-every`` seconds
-``/<mod>/graph/top``             the top hypothesis, highlighted
-``/<mod>/activity/top1..3``      activity of the top hypotheses after each event
-``/<mod>/continuity``            continuity after each event
-``/<mod>/counts/*``              receptors, edges, cross edges (from the node's status)
-``/trajectory/path``             the robot's poses, when samples carry them
-``/trajectory/<mod>/recognised`` the creation pose of the top hypothesis, and a line to it
-``/trajectory/landmarks``        where landmarks were given
-``/log``                         landmark inputs, recognitions, attached labels,
-                                 predictions, bad messages
-===============================  ==========================================================
-
-with a default blueprint laying it out. ``--save FILE.rrd`` writes a recording;
-``--serve`` starts Rerun's web viewer bound to 127.0.0.1 and streams to it;
-``--spawn`` starts the native viewer (also on 127.0.0.1). The dashboard only
-listens and asks: a bad message is counted and skipped, and whatever fails in
-the dashboard never touches a node.
-"""
+"""The dashboard: what a mesh publishes, decoded on one worker thread and logged to Rerun."""
 
 from __future__ import annotations
 
-import argparse
 import logging
 import queue
-import socket
-import subprocess
-import sys
 import threading
 import time
 from collections import deque
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 from dtem.tools.replay import hypothesis_json
 
-__all__ = ["Dashboard", "blueprint", "register", "start_viewer"]
+from .rerun_log import GREEN, GREY, MODS_COLOURS, ORANGE, SCALE, blueprint
+
+__all__ = [
+    "Dashboard",
+]
+
 
 log = logging.getLogger("dtem.dashboard")
-
-SCALE = 20.0
-"""Graph view units per metre of pose (the graph view draws in points)."""
-
-GREY = (150, 150, 160)
-ORANGE = (255, 140, 0)
-GREEN = (40, 200, 90)
-MODS_COLOURS = [(70, 130, 230), (230, 80, 80), (60, 180, 120), (200, 120, 230), (230, 190, 60)]
-
-
-def blueprint(modalities: list[str]) -> Any:
-    """The default layout: maps in tabs, trajectory and time series, the text log."""
-    import rerun.blueprint as rrb
-
-    graphs = [rrb.GraphView(origin=f"/{m}/graph", name=f"{m} map") for m in modalities]
-    series = rrb.TimeSeriesView(
-        origin="/",
-        contents=[f"/{m}/activity/**" for m in modalities]
-        + [f"/{m}/continuity" for m in modalities],
-        name="activity & continuity",
-    )
-    counts = rrb.TimeSeriesView(
-        origin="/", contents=[f"/{m}/counts/**" for m in modalities], name="counts"
-    )
-    maps: Any = rrb.Tabs(*graphs) if graphs else rrb.GraphView(origin="/", name="maps")
-    return rrb.Blueprint(
-        rrb.Horizontal(
-            rrb.Vertical(
-                maps,
-                rrb.TextLogView(origin="/log", name="landmarks & predictions"),
-                row_shares=[3, 1],
-            ),
-            rrb.Vertical(
-                rrb.Spatial2DView(origin="/trajectory", name="trajectory"),
-                series,
-                counts,
-                row_shares=[2, 1, 1],
-            ),
-            column_shares=[1, 1],
-        ),
-        collapse_panels=True,
-    )
 
 
 @dataclass
@@ -485,162 +416,3 @@ def _record(mod: str, ev: Any, lst: Any) -> dict[str, Any]:
         "continuity": lst.continuity,
         "receptors": lst.receptors,
     }
-
-
-# ----------------------------------------------------------------- viewers
-
-
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def _wait_port(port: int, proc: subprocess.Popen[bytes], timeout: float) -> None:
-    from dtem.tools.meshtool import ToolError
-
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if proc.poll() is not None:
-            raise ToolError(f"the Rerun viewer exited at start (code {proc.returncode})")
-        try:
-            with socket.create_connection(("127.0.0.1", port), timeout=0.2):
-                return
-        except OSError:
-            time.sleep(0.05)  # polling a local port until it listens, not discovery
-    raise ToolError(f"the Rerun viewer did not listen on 127.0.0.1:{port} in {timeout:g} s")
-
-
-def rerun_binary() -> str:
-    """The ``rerun`` executable the SDK ships. Run directly, not through ``python -m
-    rerun``, whose wrapper process would leave the viewer running when ended."""
-    import os
-
-    from dtem.tools.meshtool import ToolError
-
-    if os.environ.get("RERUN_CLI_PATH"):
-        return os.environ["RERUN_CLI_PATH"]
-    try:
-        import rerun_cli
-    except ImportError:
-        raise ToolError("the Rerun viewer is not installed (pip install rerun-sdk)") from None
-    exe = Path(rerun_cli.__file__).parent / ("rerun.exe" if sys.platform == "win32" else "rerun")
-    if not exe.is_file():
-        raise ToolError(f"the Rerun viewer is missing: {exe}")
-    return str(exe)
-
-
-def start_viewer(*, web: bool) -> tuple[subprocess.Popen[bytes], str, str | None]:
-    """Start ``rerun`` bound to 127.0.0.1: the web viewer (``web``) or the native one.
-    Returns the process, the gRPC URL to stream to and the web viewer's URL."""
-    grpc = _free_port()
-    cmd = [rerun_binary(), "--bind", "127.0.0.1", "--port", str(grpc)]
-    http = None
-    if web:
-        http = _free_port()
-        cmd += ["--serve-web", "--web-viewer-port", str(http)]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        _wait_port(grpc, proc, 30.0)
-        if http is not None:  # the page URL is handed out: it must answer already
-            _wait_port(http, proc, 30.0)
-    except BaseException:
-        proc.terminate()
-        proc.wait(10)
-        raise
-    url = f"rerun+http://127.0.0.1:{grpc}/proxy"
-    page = None if http is None else f"http://127.0.0.1:{http}/?url={url}"
-    return proc, url, page
-
-
-def recording(
-    mesh: str,
-    *,
-    save: str | Path | None = None,
-    grpc_url: str | None = None,
-    modalities: list[str] | None = None,
-) -> Any:
-    """A ``rerun.RecordingStream`` for ``mesh`` writing to ``save`` and/or ``grpc_url``
-    (a memory sink when neither is given)."""
-    import rerun as rr
-
-    rec = rr.RecordingStream(f"dtem-{mesh}", recording_id=f"dtem-{mesh}-{int(time.time())}")
-    sinks: list[Any] = []
-    if save is not None:
-        sinks.append(rr.FileSink(str(save)))
-    if grpc_url is not None:
-        sinks.append(rr.GrpcSink(grpc_url))
-    if sinks:
-        rec.set_sinks(*sinks, default_blueprint=blueprint(list(modalities or [])))
-    else:
-        rec.memory_recording()
-    return rec
-
-
-# ----------------------------------------------------------------- command
-
-
-def register(subparsers: Any) -> None:
-    from dtem.mesh.session import add_zenoh_args
-
-    p: argparse.ArgumentParser = subparsers.add_parser(
-        "dashboard",
-        help="watch a mesh in Rerun (maps, activity, trajectory, landmarks)",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    p.add_argument("--mesh", required=True, help="mesh name")
-    p.add_argument("--save", metavar="FILE.rrd", help="write the recording here")
-    p.add_argument("--serve", action="store_true", help="web viewer on 127.0.0.1")
-    p.add_argument("--spawn", action="store_true", help="native viewer")
-    p.add_argument(
-        "--modalities", metavar="MOD,...", help="modalities to lay out at once (others: as seen)"
-    )
-    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
-    p.add_argument(
-        "--graph-every", type=float, default=2.0, metavar="S", help="map fetch period (2)"
-    )
-    add_zenoh_args(p)
-    p.set_defaults(func=run)
-
-
-def run(args: argparse.Namespace) -> int:
-    import signal
-
-    from dtem.tools.meshtool import ToolError, open_transport
-
-    if not (args.save or args.serve or args.spawn):
-        raise ToolError("nowhere to show it: give --save FILE.rrd, --serve or --spawn")
-    if args.save and not Path(args.save).resolve().parent.is_dir():
-        raise ToolError(f"--save {args.save}: no such directory")
-    viewer = None
-    url = None
-    if args.serve or args.spawn:
-        viewer, url, page = start_viewer(web=args.serve)
-        print(page or f"native viewer on {url}", file=sys.stderr)
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
-    mods = [m for m in (args.modalities or "").split(",") if m]
-    try:
-        tp = open_transport(args)
-        try:
-            rec = recording(args.mesh, save=args.save, grpc_url=url, modalities=mods)
-            dash = Dashboard(tp, args.mesh, rec, modalities=mods, graph_every=args.graph_every)
-            dash.start()
-            stop.wait(args.duration)
-            dash.stop()
-            rec.disconnect()
-            bad = sum(dash.bad.values())
-            print(
-                f"dashboard: {dash.messages} messages, {dash.lists} activity lists, "
-                f"{dash.landmarks} landmarks, {bad} bad messages skipped, {dash.errors} errors",
-                file=sys.stderr,
-            )
-        finally:
-            tp.close()
-    finally:
-        if viewer is not None and args.serve:
-            viewer.terminate()
-            viewer.wait(10)
-    return 0
