@@ -56,6 +56,8 @@ from typing import Any, Literal
 
 import numpy as np
 
+from dtem.core.types import Pose
+
 from .logs import LogFormatError, LogReadError, Scan
 
 __all__ = [
@@ -93,7 +95,6 @@ POSE_HOLD = 1.0
 
 BagKind = Literal["rosbag2", "rosbag1"]
 Storage = Literal["mcap", "sqlite3", "rosbag1"]
-Pose = tuple[float, float, float]
 
 _MCAP_MAGIC = b"\x89MCAP0\r\n"
 _SQLITE_MAGIC = b"SQLite format 3\x00"

@@ -60,6 +60,7 @@ from typing import IO, Literal, cast
 import numpy as np
 
 from dtem.core.errors import DtemError
+from dtem.core.types import Pose
 
 __all__ = [
     "SONAR_RATE",
@@ -79,7 +80,6 @@ __all__ = [
 
 logger = logging.getLogger(__name__)
 
-Pose = tuple[float, float, float]
 LogFormat = Literal["carmen", "sonar-csv", "rosbag2", "rosbag1"]
 
 SONAR_RATE = 9.0
