@@ -115,7 +115,11 @@ def _late_bounds(lrn: Learner) -> tuple[np.ndarray, np.ndarray]:
 
 
 def test_late_times_bound_every_input_and_leave_most_receptors_past_them() -> None:
-    lrn, ups = _fed(0.0, Params(), walk_all=False, n=4000)
+    # the fusion veto off (change 7): the stream's remote lists are random
+    # ids, sure at 0.9, whose "not here" makes receptors (535 instead of 484)
+    # that carry cross inputs, which the shortcut never skips (0.44 of them
+    # past their late time instead of 0.62)
+    lrn, ups = _fed(0.0, Params(cross_agreement=0.0), walk_all=False, n=4000)
     for state in (lrn, Learner.from_bytes(lrn.to_bytes())):  # kept, and rebuilt
         late, latest = _late_bounds(state)
         assert (late >= latest).all()

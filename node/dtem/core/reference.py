@@ -180,15 +180,17 @@ class _Graph:
     # activity ---------------------------------------------------------------
     def _contradicted(self, r: _Receptor) -> bool:
         """Whether a modality sure where it is (a mirror of its bundle at
-        ``alpha_high``) has cross edges into ``r`` and none brings
-        ``cross_agreement`` of activity (docs/algorithm.md, change 7)."""
+        ``alpha_high``) has cross edges into ``r`` at half ``omega_0`` or more
+        and none brings ``cross_agreement`` of activity (docs/algorithm.md,
+        change 7)."""
         p = self.p
         if p.cross_agreement <= 0.0:
             return False
         for mod, remembered in enumerate(self.bundle):
             if not any(m.alpha >= p.alpha_high for m in remembered):
                 continue
-            cross = [e for e in r.ins if e.src.mod == mod]
+            # a context r learned: an edge not decayed below half its first weight
+            cross = [e for e in r.ins if e.src.mod == mod and e.omega >= 0.5 * p.omega_0]
             if cross and not any(e.activity(p) > p.cross_agreement for e in cross):
                 return True
         return False
