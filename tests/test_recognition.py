@@ -134,6 +134,13 @@ def test_recognizer_verifies_only_old_receptors_and_lists_the_recent_trail() -> 
     # confirmed: the next event also follows receptor 0's successors
     assert rec.track[0] == 0
     assert "track" in rec.step(101.0, room, [], [], created=None)[0].sources
+    # the robot still there, a little moved or turned: the place holds;
+    # turned a radian on the spot (no guess reaches it), or seeing nothing:
+    # it no longer does (change 8)
+    assert rec.track[0] == 0
+    assert rec.still_there(raycast((0.2, 0.1, 0.05))) and rec.still_there(raycast((0.2, 0.1, 0.5)))
+    assert not rec.still_there(raycast((0.2, 0.1, 1.0)))
+    assert not rec.still_there(np.full(361, 30.0))
 
 
 def test_keyframe_budget_and_restore_checks() -> None:
@@ -181,6 +188,33 @@ def test_laser_hypotheses_are_verified_sorted_and_survive_a_snapshot() -> None:
     c = Learner(modality="laser")
     uc = [c.feed_sample(s.t, s.ranges, s.pose) for s in scans]
     assert uc[150:] == ua
+
+
+@needs_data
+def test_a_changed_view_answers_anew_and_leaves_the_map_as_it_was() -> None:
+    """Samples without an event whose scan no longer verifies the confirmed
+    place give an Update of their own (similarity 0, nothing created, the
+    counts unchanged); the map is the one a learner without verification
+    makes of the same stream, event for event (change 8)."""
+    from dtem.tools.logs import load_scans
+
+    scans = load_scans(SEATTLE)
+    params = Params()
+    laser = params.modalities["laser"].model_copy(update={"recognition": None})
+    off = params.model_copy(update={"modalities": {**params.modalities, "laser": laser}})
+    on, plain = Learner(params, modality="laser"), Learner(off, modality="laser")
+    views = events = 0
+    for s in scans:
+        u, v = on.feed_sample(s.t, s.ranges, s.pose), plain.feed_sample(s.t, s.ranges, s.pose)
+        if v is not None:  # an event: both have it, the same one
+            events += 1
+            assert u is not None and (u.t, u.cls, u.created) == (v.t, v.cls, v.created)
+        elif u is not None:  # a changed view
+            views += 1
+            assert (u.similarity, u.created) == (0.0, None) and u.hypotheses
+            assert (u.receptors, u.edges) == (plain.stats()["receptors"], plain.stats()["edges"])
+    assert views > 0 and events > 0
+    assert on.to_json() == plain.to_json()
 
 
 @needs_data

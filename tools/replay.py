@@ -304,14 +304,16 @@ def run(args: argparse.Namespace) -> int:
             write_atomic(_snapshot_path(args.snapshot, m, len(learners) > 1), lrn.to_bytes())
     for m, lrn in learners.items():
         st = lrn.stats()
-        us = updates[m]
+        # a view change (docs/algorithm.md change 8) answers without an event
+        views = [u for u in updates[m] if u.similarity == 0.0 and u.created is None]
+        us = [u for u in updates[m] if not (u.similarity == 0.0 and u.created is None)]
         again = sum(u.created is None for u in us)
         cont = sum(u.continuity for u in us) / len(us) if us else 0.0
         print(
             f"{m}: {st['samples']} samples, {st['events']} events, {st['clusters']} clusters, "
             f"{st['receptors']} receptors, {st['edges']} edges, {st['cross_edges']} cross edges; "
             f"this run: {len(us)} events, {again} without a new receptor, "
-            f"mean continuity {cont:.3f}"
+            f"mean continuity {cont:.3f}" + (f"; {len(views)} view changes" if views else "")
         )
     print(f"wall time {wall:.1f} s" + (f"; events in {args.out}" if args.out else ""))
     return 0

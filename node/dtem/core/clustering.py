@@ -289,6 +289,11 @@ class Clusterer:
     def n_centres(self) -> int:
         return int(self.state[0])
 
+    @property
+    def current(self) -> int:
+        """The class of the last event (-1 before the first)."""
+        return int(self.state[1])
+
     def step(self, y: F64) -> tuple[int, float] | None:
         """Cluster one vector; ``(cls, similarity)`` on an event, else None."""
         if self.dim is None:

@@ -92,12 +92,29 @@ class Learner:
         self.last_time = tf
         y = self._pre.push(v)
         ev = self._clusterer.step(y)
-        if ev is None:
-            return None
-        u = self._run_one(tf, ev[0], ev[1], pose, y)
         if self._recognizer is None:
-            return u
-        return self._recognise(u, arr, y)
+            return None if ev is None else self._run_one(tf, ev[0], ev[1], pose, y)
+        if ev is None:
+            return self._view_change(tf, arr, y, pose)
+        return self._recognise(self._run_one(tf, ev[0], ev[1], pose, y), arr, y)
+
+    def _view_change(
+        self, t: float, ranges: np.ndarray, y: np.ndarray, pose: Pose | None
+    ) -> Update | None:
+        """A sample without an event whose scan no longer verifies the place
+        confirmed last (the robot turned on the spot: a range quantile does
+        not see it) answers anew, from its own scan: an Update with no event
+        (similarity 0, the map unchanged; docs/algorithm.md change 8)."""
+        rec = self._recognizer
+        assert rec is not None
+        if rec.still_there(ranges):
+            return None
+        gs = self._g.gs
+        u = Update.of(
+            (t, self._clusterer.current, 0.0, pose, (), float(self._g.gf[g.GF_H]), None,
+             int(gs[g.G_NLOCAL]), int(gs[g.G_NEDGES]), ())
+        )  # fmt: skip
+        return self._recognise(u, ranges, y)
 
     def _recognise(self, u: Update, ranges: np.ndarray, y: np.ndarray) -> Update:
         """The event's list replaced by its verified revisit candidates (change 6)."""

@@ -148,6 +148,18 @@ class Recognizer:
             self.keyframes.add(created, t, ranges, desc)
         return out
 
+    def still_there(self, ranges: F64) -> bool:
+        """Whether scan ``ranges`` still verifies the place confirmed last
+        (the quick matcher, ``confirm`` or more): true with none confirmed."""
+        kf, p = self.keyframes, self.p
+        row = kf.row_of(self.track[0]) if kf is not None and self.track else None
+        if kf is None or row is None:
+            return True
+        points = scan_points(ranges, p.angle_min, p.angle_max, p.max_range)
+        query = prepare_query(thin_points(points, p.spacing), self.settings)
+        m = match_prepared(query, self._target(self.track[0], row), self.quick)
+        return evidence(m, p.place_radius, p.place_heading) >= p.confirm
+
     def candidates(
         self, t: float, desc: NDArray[np.float32], wave: Sequence[int], cluster: Sequence[int]
     ) -> dict[int, list[str]]:
