@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import re
 from pathlib import Path
 
@@ -100,3 +101,38 @@ def test_map_continues_a_saved_map_after_its_clock(
     params.write_text("{}")
     assert main([*args, "--params", str(params)]) == 2
     assert "--map keeps the map's own parameters" in capsys.readouterr().err
+
+
+def test_motion_is_speed_and_turn_rate_from_the_poses() -> None:
+    """``motion`` samples: forward speed and turn rate between a scan's pose and
+    the one before (none for the first scan, one without a pose, or no time)."""
+    from types import SimpleNamespace as Scan
+
+    import numpy as np
+    from dtem.tools.publish import split_scans
+
+    r = np.ones(4)
+    scans = [
+        Scan(t=0.0, ranges=r, pose=(1.0, 1.0, math.pi / 2)),
+        Scan(t=0.5, ranges=r, pose=(1.0, 1.2, math.pi / 2 + 0.1)),  # 0.2 m ahead, turned
+        Scan(t=0.5, ranges=r, pose=(1.0, 1.2, math.pi / 2 + 0.1)),  # no time passed
+        Scan(t=1.0, ranges=r, pose=None),
+        Scan(t=1.5, ranges=r, pose=(1.0, 1.1, -math.pi + 0.05)),  # from the pose at 0.5
+    ]
+    steps = list(split_scans(scans, ["laser", "motion"]))
+    assert ["motion" in s for _, s, _ in steps] == [False, True, False, False, True]
+    assert steps[1][1]["motion"] == pytest.approx([0.4, 0.2], abs=1e-6)
+    # backwards along the heading at 0.5; the turn wraps the long way round
+    v, w = steps[4][1]["motion"]
+    assert v == pytest.approx(-0.1 * math.cos(0.1), abs=1e-6)
+    assert w == pytest.approx(math.remainder(-math.pi + 0.05 - (math.pi / 2 + 0.1), math.tau))
+
+
+def test_replay_fuses_the_laser_with_its_motion(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "ev.jsonl"
+    assert main(["replay", str(SEATTLE), "--modalities", "laser,motion", "--out", str(out)]) == 0
+    lines = [json.loads(x) for x in out.read_text().splitlines()]
+    assert {x["modality"] for x in lines} == {"laser", "motion"}
+    printed = capsys.readouterr().out
+    assert re.search(r"motion: 240 samples, \d+ events", printed)  # the first scan has none
+    assert not re.search(r"laser: .* 0 cross edges", printed)

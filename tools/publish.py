@@ -9,7 +9,10 @@ command wires :func:`add_publish_args` and :func:`run_publish` into its
 Modality specs (``--modalities``): ``laser`` or ``sonar`` (the whole scan or
 ring), ``laser_right``
 (the first half of the beams, bearings −90°…0°), ``laser_left`` (the second
-half), or ``NAME=START:STOP`` for a beam range. By default the feed goes to
+half), ``NAME=START:STOP`` for a beam range, or ``motion`` (forward speed and
+turn rate from each scan's pose and the one before: the thesis' odometry; the
+shared corrected logs carry no raw odometry, so these are the corrected
+trajectory's increments). By default the feed goes to
 the modalities of :data:`FEEDABLE` that have a live node on the mesh.
 
 A running mesh has a clock: its nodes' latest sample time. A learner takes no
@@ -40,6 +43,7 @@ from dtem.core.types import Pose
 __all__ = [
     "DEFAULT_MODALITIES",
     "FEEDABLE",
+    "MOTION",
     "NodeReport",
     "Plan",
     "PublishReport",
@@ -47,6 +51,7 @@ __all__ = [
     "add_publish_args",
     "choose_modalities",
     "continue_offset",
+    "motion_sample",
     "publish_log",
     "rejection_lines",
     "run_publish",
@@ -77,28 +82,50 @@ def splitter(spec: str) -> tuple[str, Callable[[np.ndarray], np.ndarray]]:
         if not colon:
             raise SplitError(f"modality {spec!r}: expected NAME=START:STOP")
         return name, lambda r: r[lo:hi]
+    if name == MOTION:
+        raise SplitError("motion is made from the scans' poses, not their ranges")
     if name in ("laser", "sonar"):
         return name, lambda r: r  # the whole scan / the whole sonar ring
     if name == "laser_right":
         return name, lambda r: r[: r.size // 2]
     if name == "laser_left":
         return name, lambda r: r[r.size // 2 :]
-    raise SplitError(f"modality {spec!r}: laser, sonar, laser_left, laser_right or NAME=START:STOP")
+    raise SplitError(
+        f"modality {spec!r}: laser, sonar, laser_left, laser_right, motion or NAME=START:STOP"
+    )
+
+
+MOTION = "motion"
+"""The modality of the robot's motion: ``[forward speed, turn rate]`` (m/s,
+rad/s) between a scan's pose and the one before (the thesis' odometry)."""
 
 
 def split_scans(
     scans: Iterable[Any], modalities: Sequence[str] = DEFAULT_MODALITIES
 ) -> Iterator[Step]:
     """``(t, {modality: sample}, pose)`` for each scan (anything with ``t``,
-    ``ranges``, ``pose``), float32 samples in C order."""
-    parts = [splitter(s) for s in modalities]
+    ``ranges``, ``pose``), float32 samples in C order. ``motion`` has a sample
+    where a scan and the one before both have a pose and time has passed."""
+    motion = MOTION in modalities
+    parts = [splitter(s) for s in modalities if s != MOTION]
+    last: tuple[float, Pose] | None = None
     for s in scans:
         r = np.asarray(s.ranges)
-        yield (
-            float(s.t),
-            {name: np.ascontiguousarray(f(r), dtype=np.float32) for name, f in parts},
-            s.pose,
-        )
+        t = float(s.t)
+        samples = {name: np.ascontiguousarray(f(r), dtype=np.float32) for name, f in parts}
+        if motion and s.pose is not None:
+            if last is not None and t > last[0]:
+                samples[MOTION] = motion_sample(last[1], s.pose, t - last[0])
+            last = (t, s.pose)
+        yield t, samples, s.pose
+
+
+def motion_sample(before: Pose, after: Pose, dt: float) -> np.ndarray:
+    """Forward speed and turn rate from pose ``before`` to ``after``, ``dt`` apart."""
+    dx, dy = after[0] - before[0], after[1] - before[1]
+    forward = dx * math.cos(before[2]) + dy * math.sin(before[2])
+    turn = math.remainder(after[2] - before[2], math.tau)
+    return np.array([forward / dt, turn / dt], dtype=np.float32)
 
 
 def log_steps(
@@ -121,7 +148,7 @@ def log_steps(
             close()
 
 
-FEEDABLE = ("laser", "laser_left", "laser_right", "sonar")
+FEEDABLE = ("laser", "laser_left", "laser_right", "sonar", MOTION)
 """Modalities a scan splits into without a ``NAME=START:STOP`` spec: the ones a
 replay feeds by default when their nodes are live."""
 
@@ -307,7 +334,7 @@ def publish_log(
                     f"of {', '.join(FEEDABLE)}: give --modalities NAME=START:STOP"
                 )
         specs = list(modalities)
-        names = [splitter(s)[0] for s in specs]
+        names = [s if s == MOTION else splitter(s)[0] for s in specs]
         tally: dict[str, list[float]] = {m: [] for m in names}
 
         def on_event(s: Any) -> None:
@@ -467,7 +494,8 @@ def add_publish_args(parser: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--modalities",
         metavar="SPEC,...",
-        help="laser, sonar, laser_left, laser_right or NAME=START:STOP (default: with "
+        help="laser, sonar, laser_left, laser_right, NAME=START:STOP, or motion (speed and "
+        "turn rate from the scans' poses) (default: with "
         "--publish those of them with a live node on the mesh, in process laser, or "
         "sonar for a sonar CSV)",
     )

@@ -137,7 +137,8 @@ def default_modalities() -> dict[str, ModalityParams]:
 
     - ``laser``: the whole scan (the in-process default for laser logs);
     - ``laser_left`` / ``laser_right``: the two halves (the mesh's default);
-    - ``sonar``: the 24-sonar ring (readings up to about 5 m).
+    - ``sonar``: the 24-sonar ring (readings up to about 5 m);
+    - ``motion``: the robot's forward speed and turn rate between scans.
 
     All are range quantiles (rotation-invariant): sector means found a new
     cluster on almost every scan and never recur on a revisit.
@@ -168,6 +169,11 @@ def default_modalities() -> dict[str, ModalityParams]:
         "sonar": ModalityParams(
             preprocess=PreprocessParams(kind="quantiles", bins=12, max_range=5.0, smooth=1),
             clustering=ClusteringParams(radius=0.1, eta_w=0.01, eta_n=0.001, hysteresis=0.1),
+        ),
+        # forward speed and turn rate (m/s, rad/s) over 0.5: turns, straights, stops
+        "motion": ModalityParams(
+            preprocess=PreprocessParams(kind="none", scale=0.5, smooth=4),
+            clustering=ClusteringParams(radius=0.15),
         ),
     }
 
