@@ -95,7 +95,7 @@ def _fmt(x: float) -> str:
 
 def table(results: dict[str, dict[str, dict[str, Any]]]) -> list[str]:
     lines = [
-        "| log | params | events | clusters | method | AUC-PR | R@100P | R@99P "
+        "| log | params | lists | clusters | method | AUC-PR | R@100P | R@99P "
         "| answered | correct | revisits |",
         "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
