@@ -81,7 +81,9 @@ class Learner:
     def feed_sample(self, t: float, x: object, pose: Pose | None = None) -> Update | None:
         """Cluster one raw sample; return the event's update, or None if no event.
 
-        ``x`` has shape ``(d,)``; ``d`` is fixed by the first sample.
+        ``x`` has shape ``(d,)``; ``d`` is fixed by the first sample. A
+        verifying modality also returns an Update without an event when the
+        view changed (similarity 0, the map unchanged: :meth:`_view_change`).
         """
         tf = check_time(t, self.last_time)
         arr = check_sample(x, self.sample_dim)

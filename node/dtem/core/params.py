@@ -73,7 +73,9 @@ class RecognitionParams(_Frozen):
     most ``max_keyframes``); after every event the candidates (the wave's
     hypotheses, the receptors of the nearest clusters, an appearance index
     over the keyframes, and the old receptors that follow the last confirmed
-    place) are aligned to the current scan by a 2D scan matcher. Beams are
+    place) are aligned to the current scan by a 2D scan matcher; a sample
+    without an event whose scan no longer verifies the place confirmed last
+    is answered the same way (a view change, change 8). Beams are
     evenly spaced from ``angle_min`` to ``angle_max`` (radians, first beam
     first); a range of ``max_range`` or more is not matched (the shared logs
     mark no return with the sensor's maximum, 50–82 m).
