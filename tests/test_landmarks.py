@@ -155,14 +155,16 @@ def test_landmark_and_locate_commands_on_a_live_mesh(
     assert "control character" in cap.err
     feeder.close()
 
-    assert main(["locate", *zflags, "--json"]) == 0
+    # a node that answers late under load is left out, not waited for:
+    # the CLI's 3 s default is for a person at a terminal
+    assert main(["locate", *zflags, "--timeout", "30", "--json"]) == 0
     rows = {r["modality"]: r for r in json.loads(capsys.readouterr().out)}
     assert set(rows) == {"landmarks", "laser_left"}
     assert rows["laser_left"]["events"] > 0 and rows["laser_left"]["continuity"] is not None
     assert all(h["label"] == "desk" for h in rows["landmarks"]["hypotheses"])
     st = w.decode(mesh.transport.get(keys.status(mesh.name, "landmarks"))[0].payload, (w.Status,))
     assert st.labels == {"door": 0, "desk": 1} and st.samples == 3 and not st.rejected
-    assert main(["locate", *zflags]) == 0
+    assert main(["locate", *zflags, "--timeout", "30"]) == 0
     text = capsys.readouterr().out
     assert "landmarks:" in text and "laser_left:" in text
 
