@@ -1,6 +1,7 @@
 """Faults with real processes over real Zenoh (issue 15): the store killed
-with SIGKILL in the middle of a burst of snapshot puts; a node killed while
-it writes snapshots."""
+with SIGKILL in the middle of a burst of snapshot puts; the store's disk
+full; a node killed while it writes snapshots; time going backwards or
+jumping ahead; a flood of garbage and huge messages."""
 
 from __future__ import annotations
 
@@ -73,6 +74,60 @@ def test_store_killed_during_a_burst_keeps_whole_versions(mesh, tmp_path) -> Non
     mesh.store(db, "--keep", "1000")
     replies = [r for r in mesh.transport.get(key, timeout=10) if r.ok]
     assert replies and _whole(replies[0].payload) == indices[-1]
+
+
+def _store_status(mesh):  # type: ignore[no-untyped-def]
+    from dtem import schemas as w
+
+    replies = [r for r in mesh.transport.get(keys.stores_status_all(mesh.name), timeout=10) if r.ok]
+    assert len(replies) == 1
+    return w.decode(replies[0].payload, (w.StoreStatus,), max_size=None)
+
+
+def test_store_disk_full_keeps_answering_and_keeps_whole_versions(mesh, tmp_path) -> None:
+    """A store whose database may not pass 8 MB (``--max-mb``: SQLite's
+    ``max_page_count``, which fails a write with SQLITE_FULL as a full disk
+    does) takes a burst of 40 puts of 1 MB: the puts that do not fit fail
+    whole, are logged and counted in its status; the store lives on, answers
+    gets with the newest whole version byte for byte, and the database passes
+    ``PRAGMA integrity_check``."""
+    db = tmp_path / "maps.db"
+    key = keys.maps(mesh.name, "chaos")
+    store = mesh.store(db, "--keep", "1000", "--max-mb", "8")
+    sent = 40
+    for i in range(sent):
+        mesh.transport.put(key, _payload(i))
+    deadline = time.monotonic() + 60
+    st = _store_status(mesh)
+    while st.puts + sum(st.failed.values()) < sent and time.monotonic() < deadline:
+        st = _store_status(mesh)  # answered from Zenoh's thread, not behind the writer
+    assert st.puts + sum(st.failed.values()) == sent, st
+    assert 0 < st.puts < sent and st.failed == {"disk_full": sent - st.puts}, st
+    assert st.last_error is not None and "disk_full" in st.last_error
+    assert store.poll() is None
+    assert "not stored (disk_full)" in mesh.log_of(store)
+
+    # the puts that fit are the first ones, each whole, numbered without gaps
+    listing = msgpack.unpackb(
+        next(r for r in mesh.transport.get(f"{key}?versions", timeout=10) if r.ok).payload
+    )
+    assert [v["version"] for v in listing] == list(range(st.puts, 0, -1))
+    replies = [r for r in mesh.transport.get(key, timeout=10) if r.ok]
+    assert len(replies) == 1 and replies[0].payload == _payload(st.puts - 1)
+    replies = [r for r in mesh.transport.get(f"{key}?version=1", timeout=10) if r.ok]
+    assert len(replies) == 1 and replies[0].payload == _payload(0)
+    after = _store_status(mesh)
+    assert after.queries >= 3 and after.failed == st.failed  # gets answered, no new failures
+
+    with sqlite3.connect(db) as con:  # a second connection, the store still writing to it
+        assert con.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+        rows = con.execute("SELECT payload FROM maps WHERE key = ? ORDER BY version", (key,))
+        assert [_whole(bytes(p)) for (p,) in rows] == list(range(st.puts))
+    con.close()
+    assert mesh.stop(store) == 0
+    assert f"{st.puts} snapshot(s) stored this run, {sent - st.puts} not stored" in (
+        mesh.log_of(store)
+    )
 
 
 def test_node_killed_while_it_writes_snapshots_restores_and_learns_on(

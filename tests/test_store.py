@@ -75,3 +75,46 @@ def test_bad_selector_is_an_error_reply(tmp_path):
 def test_keep_must_be_positive(tmp_path):
     with pytest.raises(StoreError):
         MapStore(MemoryBus().transport(), tmp_path / "x.db", mesh="m", keep=0)
+
+
+def _status(tp):
+    from dtem import schemas as w
+
+    (payload,) = [p for _, p in _get(tp, "dtem/m/@stores/*/status")]
+    return w.decode(payload, (w.StoreStatus,), max_size=None)
+
+
+def test_disk_full_puts_are_counted_and_older_versions_kept(tmp_path):
+    """A database capped at 1 MB (SQLite max_page_count): puts past the cap
+    fail whole, are counted as disk_full, and the versions before stay."""
+    bus = MemoryBus()
+    s = MapStore(bus.transport(), tmp_path / "maps.db", mesh="m", keep=100, max_bytes=1 << 20)
+    s.start()
+    tp = bus.transport()
+    payloads = [bytes([i]) * 200_000 for i in range(8)]
+    for p in payloads:
+        tp.put("dtem/m/maps/a", p)
+    listing = msgpack.unpackb(_get(tp, "dtem/m/maps/a?versions")[0][1])  # after the puts
+    st = _status(tp)
+    assert st.puts == len(listing) and 0 < st.puts < 8
+    assert st.failed == {"disk_full": 8 - st.puts}
+    assert st.last_error is not None and "disk_full" in st.last_error
+    assert _get(tp, "dtem/m/maps/a") == [("dtem/m/maps/a", payloads[st.puts - 1])]
+    s.stop()
+    with sqlite3.connect(tmp_path / "maps.db") as db:
+        assert db.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+    db.close()
+
+
+def test_a_full_database_keeps_taking_puts_that_replace_the_oldest(tmp_path):
+    """At ``keep`` versions, a new put frees the oldest version's pages first:
+    a database capped near ``keep`` versions keeps storing."""
+    bus = MemoryBus()
+    s = MapStore(bus.transport(), tmp_path / "maps.db", mesh="m", keep=3, max_bytes=1 << 20)
+    s.start()
+    tp = bus.transport()
+    for i in range(10):
+        tp.put("dtem/m/maps/a", bytes([i]) * 300_000)  # 3 fit in 1 MB, 4 do not
+    assert _get(tp, "dtem/m/maps/a") == [("dtem/m/maps/a", bytes([9]) * 300_000)]
+    assert _status(tp).failed == {}
+    s.stop()

@@ -17,12 +17,22 @@ def register(subparsers: Any) -> None:
         "store",
         help="keep the mesh's map snapshots (dtem/M/maps/**) in SQLite",
         description="A Zenoh storage of dtem/M/maps/**: answers gets with the newest "
-        "snapshot of each key (?version=N for an older one, ?versions to list them).",
+        "snapshot of each key (?version=N for an older one, ?versions to list them). "
+        "Its status (puts stored, puts failed by reason such as disk_full, the last "
+        "error) answers on dtem/M/@stores/ZID/status.",
     )
     p.add_argument("--mesh", required=True, help="mesh name")
     p.add_argument("--db", required=True, metavar="PATH", help="SQLite database file")
     p.add_argument(
         "--keep", type=int, default=5, metavar="N", help="versions kept per key (default 5)"
+    )
+    p.add_argument(
+        "--max-mb",
+        type=float,
+        default=None,
+        metavar="MB",
+        help="cap the database at this size (SQLite max_page_count): a put past it is "
+        "refused whole, logged and counted as disk_full, as on a full disk (default no cap)",
     )
     add_zenoh_args(p)
     p.set_defaults(func=run)
@@ -42,7 +52,8 @@ def run(args: argparse.Namespace) -> int:
     held = _held(args.db)  # before the store creates the file
     transport = ZenohTransport(open_session(options))
     try:
-        store = MapStore(transport, args.db, mesh=args.mesh, keep=args.keep)
+        max_bytes = None if args.max_mb is None else int(args.max_mb * 1024 * 1024)
+        store = MapStore(transport, args.db, mesh=args.mesh, keep=args.keep, max_bytes=max_bytes)
         store.start()
         print(
             f"dtem store: mesh {args.mesh}, {endpoints(options)}, zid {transport.zid}; "
@@ -51,9 +62,12 @@ def run(args: argparse.Namespace) -> int:
         )
         stop.wait()
         store.stop()
+        st = store.status()
+        failed = sum(st.failed.values())
+        not_stored = f", {failed} not stored {st.failed}" if failed else ""
         print(
-            f"dtem store: stopped; {store.puts} snapshot(s) stored this run, {args.db}: "
-            f"{_held(args.db)}",
+            f"dtem store: stopped; {st.puts} snapshot(s) stored this run{not_stored}, "
+            f"{args.db}: {_held(args.db)}",
             flush=True,
         )
     finally:

@@ -77,6 +77,7 @@ __all__ = [
     "Snapshot",
     "SnapshotHeader",
     "Status",
+    "StoreStatus",
     "UnknownReceptorError",
     "WireError",
     "WrongTypeError",
@@ -498,6 +499,25 @@ class Status(Message):
     )
 
 
+class StoreStatus(Message):
+    """Reply of ``dtem/<m>/@stores/<zid>/status`` (``dtem store``)."""
+
+    TYPE: ClassVar[str] = "store_status"
+    type: Literal["store_status"] = "store_status"
+    mesh: str | None = Field(description="the mesh stored, None for every mesh")
+    zid: str
+    db: str
+    uptime: float
+    keep: int = Field(description="versions kept per key")
+    max_bytes: int | None = Field(description="the database's size limit, if one is set")
+    puts: int = Field(description="puts stored since start")
+    failed: dict[str, int] = Field(description="puts not stored, by reason (disk_full ...)")
+    last_error: str | None
+    last_error_at: float | None = Field(description="wall-clock time of it (Unix seconds)")
+    queries: int = Field(description="gets answered since start")
+    queued: int = Field(description="puts and gets waiting for the writer")
+
+
 class MapSummary(Message):
     """Reply of ``dtem/<m>/<mod>/map?format=summary``."""
 
@@ -550,6 +570,7 @@ MESSAGE_TYPES: dict[str, type[Message]] = {
         Prediction,
         Progress,
         Status,
+        StoreStatus,
         MapSummary,
         Snapshot,
     )

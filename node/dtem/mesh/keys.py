@@ -27,8 +27,10 @@ __all__ = [
     "progress_all",
     "samples",
     "status",
+    "store_status",
     "store_token",
     "stores_all",
+    "stores_status_all",
 ]
 
 _NAME = re.compile(r"^[A-Za-z0-9_.\-]+$")
@@ -107,6 +109,14 @@ def store_token(m: str, zid: str) -> str:
 
 def stores_all(m: str) -> str:
     return _k(m, "@stores", "*")
+
+
+def store_status(m: str, zid: str) -> str:
+    return _k(m, "@stores", zid, "status")
+
+
+def stores_status_all(m: str) -> str:
+    return _k(m, "@stores", "*", "status")
 
 
 def modality_of(key: str) -> str | None:

@@ -13,6 +13,13 @@ with an older one by selector parameter:
   where ``created`` is read from a snapshot header (nodes use it to confirm
   their final snapshot).
 
+A put the database cannot take (disk full, or past ``max_bytes``; an I/O
+error) is rolled back whole, logged and counted by reason; the versions
+before it stay as they were and gets keep being answered. The store's status
+(:class:`dtem.schemas.StoreStatus`, counts of puts stored and failed, the last
+error) answers on ``dtem/<m>/@stores/<zid>/status`` from Zenoh's thread, so
+it answers even while the writer is behind a burst.
+
 Nothing here is specific to dtem's payloads except ``?meta``; deployments use
 zenohd's storage manager instead, and nodes do not depend on which answers.
 """
@@ -31,6 +38,7 @@ from typing import Any
 import msgpack
 import zenoh
 
+from dtem import schemas as w
 from dtem.core.errors import DtemError
 
 from . import keys
@@ -76,10 +84,18 @@ class MapStore:
     ``mesh=None``) persisted to SQLite at ``db``."""
 
     def __init__(
-        self, transport: Transport, db: str | Path, *, mesh: str | None, keep: int = 5
+        self,
+        transport: Transport,
+        db: str | Path,
+        *,
+        mesh: str | None,
+        keep: int = 5,
+        max_bytes: int | None = None,
     ) -> None:
         if keep < 1:
             raise StoreError(f"keep must be at least 1, got {keep}")
+        if max_bytes is not None and max_bytes < 1:
+            raise StoreError(f"max_bytes must be positive, got {max_bytes}")
         self.tp = transport
         self.mesh = mesh
         self.keep = keep
@@ -91,12 +107,24 @@ class MapStore:
             self._db.execute("PRAGMA journal_mode=WAL")
             self._db.execute("PRAGMA synchronous=FULL")
             self._db.executescript(_SCHEMA)
+            if max_bytes is not None:
+                # per connection, not kept in the file: a database that holds
+                # more already keeps what it has and takes no more
+                (page,) = self._db.execute("PRAGMA page_size").fetchone()
+                self._db.execute(f"PRAGMA max_page_count = {max(1, max_bytes // int(page))}")
         except sqlite3.Error as exc:
             raise StoreError(f"{self.path}: {exc}") from exc
+        self.max_bytes = max_bytes
         self._q: queue.SimpleQueue[Incoming | IncomingQuery | _Stop] = queue.SimpleQueue()
         self._handles: list[Closeable] = []
         self._thread: threading.Thread | None = None
+        self._started = time.monotonic()
+        self._lock = threading.Lock()  # the counters, read from Zenoh's thread
         self.puts = 0
+        self.queries = 0
+        self.failed: dict[str, int] = {}
+        self.last_error: str | None = None
+        self.last_error_at: float | None = None
 
     # ------------------------------------------------------------- lifecycle
     def start(self) -> None:
@@ -106,6 +134,8 @@ class MapStore:
         self._handles.append(self.tp.serve(self.key_expr, self._q.put, complete=True))
         token_mesh = self.mesh if self.mesh is not None else "_"
         self._handles.append(self.tp.token(keys.store_token(token_mesh, self.tp.zid)))
+        self._status_key = keys.store_status(token_mesh, self.tp.zid)
+        self._handles.append(self.tp.serve(self._status_key, self._on_status))
         log.info("store of %s in %s", self.key_expr, self.path)
 
     def stop(self) -> None:
@@ -129,8 +159,47 @@ class MapStore:
                     self._on_sample(item)
                 else:
                     self._on_query(item)
-            except Exception:  # keep serving
+                    with self._lock:
+                        self.queries += 1
+            except sqlite3.Error as exc:  # the transaction was rolled back whole
+                self._failed(item, exc, _reason(exc))
+            except Exception as exc:  # keep serving
                 log.exception("store failed on an input")
+                self._failed(item, exc, "error")
+
+    def _failed(self, item: Incoming | IncomingQuery, exc: Exception, reason: str) -> None:
+        if not isinstance(item, Incoming):
+            log.error("get %s not answered (%s): %s", item.key, reason, exc)
+            return
+        what = f"{'delete' if item.delete else 'put'} {item.key} ({len(item.payload)} bytes)"
+        log.error("%s not stored (%s): %s", what, reason, exc)
+        with self._lock:
+            self.failed[reason] = self.failed.get(reason, 0) + 1
+            self.last_error = f"{what}: {reason}: {exc}"
+            self.last_error_at = time.time()
+
+    def status(self) -> w.StoreStatus:
+        with self._lock:
+            return w.StoreStatus(
+                mesh=self.mesh,
+                zid=self.tp.zid,
+                db=str(self.path),
+                uptime=time.monotonic() - self._started,
+                keep=self.keep,
+                max_bytes=self.max_bytes,
+                puts=self.puts,
+                failed=dict(self.failed),
+                last_error=self.last_error,
+                last_error_at=self.last_error_at,
+                queries=self.queries,
+                queued=self._q.qsize(),
+            )
+
+    def _on_status(self, q: IncomingQuery) -> None:
+        try:
+            q.reply(self._status_key, w.encode(self.status()))
+        finally:
+            q.finish()
 
     def _on_sample(self, s: Incoming) -> None:
         with self._db:  # one transaction
@@ -143,14 +212,17 @@ class MapStore:
             ).fetchone()
             now = time.time()
             created = _created(s.payload)
+            # the oldest version goes first, so that the new one may take its
+            # pages; a put that fails still rolls both back
+            self._db.execute(
+                "DELETE FROM maps WHERE key = ? AND version <= ?", (s.key, last + 1 - self.keep)
+            )
             self._db.execute(
                 "INSERT INTO maps (key, version, created, stored, payload) VALUES (?, ?, ?, ?, ?)",
                 (s.key, last + 1, created if created is not None else now, now, s.payload),
             )
-            self._db.execute(
-                "DELETE FROM maps WHERE key = ? AND version <= ?", (s.key, last + 1 - self.keep)
-            )
-        self.puts += 1
+        with self._lock:
+            self.puts += 1
         log.debug("stored %s version %d (%d bytes)", s.key, last + 1, len(s.payload))
 
     def _keys_matching(self, key_expr: str) -> list[str]:
@@ -201,3 +273,16 @@ class MapStore:
         if n <= 0:
             return versions[-n] if -n < len(versions) else None
         return n if n in versions else None
+
+
+def _reason(exc: sqlite3.Error) -> str:
+    """A status reason for a failed write: ``disk_full`` (SQLITE_FULL: the disk,
+    or ``max_page_count``), ``io_error``, ``busy``, or ``sqlite_error``."""
+    name = str(getattr(exc, "sqlite_errorname", ""))
+    if name == "SQLITE_FULL":
+        return "disk_full"
+    if name.startswith("SQLITE_IOERR"):
+        return "io_error"
+    if name.startswith(("SQLITE_BUSY", "SQLITE_LOCKED")):
+        return "busy"
+    return "sqlite_error"
