@@ -348,6 +348,7 @@ def run_soak(
     every: float = 10.0,
     warmup: float = 60.0,
     snapshot_every: float = 30.0,
+    drain: float = 900.0,
     workdir: Path,
     say: Callable[[str], None] = lambda _: None,
 ) -> dict[str, Any]:
@@ -387,6 +388,14 @@ def run_soak(
             cond.notify_all()
 
     watches = [tp.watch(keys.nodes_all(mesh), on_live), tp.watch(keys.stores_all(mesh), on_live)]
+    done_in: dict[str, int] = {}  # inputs each node has processed, from its progress
+
+    def on_progress(s: Any) -> None:
+        with contextlib.suppress(Exception):  # a bad message is no progress
+            p = w.decode(s.payload, (w.Progress,))
+            done_in[p.modality] = max(done_in.get(p.modality, 0), p.samples)
+
+    watches.append(tp.subscribe(keys.progress_all(mesh), on_progress))
     z = ["--connect", ep]
     try:
         db = str(workdir / "maps.db")
@@ -408,7 +417,7 @@ def run_soak(
         say(f"mesh {mesh} up on {ep}: store, nodes {names}")
         feeder_cfg = {
             "mesh": mesh, "port": port, "log": str(log), "modalities": modalities,
-            "rate": rate, "batch": batch, "seconds": minutes * 60.0,
+            "rate": rate, "batch": batch, "seconds": minutes * 60.0, "drain": drain,
         }  # fmt: skip
         feeder = procs.spawn(
             "feeder", "dtem.tools.soak", ["--feeder", json.dumps(feeder_cfg)], stdout_pipe=True
@@ -458,12 +467,18 @@ def run_soak(
                         )  # fmt: skip
                 done.wait(every)
 
+        backlog: dict[str, list[tuple[float, int]]] = {m: [] for m in names}
+
         def sample() -> None:
             at = time.monotonic() - t0
             for n, pid in pids.items():
                 mb = _rss_mb(pid)
                 if mb is not None:
                     rss[n].append((round(at, 2), round(mb, 2)))
+            # samples sent by now (the feeder keeps to its schedule) not yet processed
+            sent = int(min(at, minutes * 60.0) * rate)
+            for m in names:
+                backlog[m].append((round(at, 1), max(0, sent - done_in.get(m, 0))))
 
         poller = threading.Thread(target=poll_status, daemon=True)
         poller.start()
@@ -478,8 +493,9 @@ def run_soak(
                 sample()
                 last = {m: growth[m][-1] if growth[m] else None for m in names}
                 rss_now = {n: v[-1][1] for n, v in rss.items() if v}
-                say(f"{time.monotonic() - t0:.0f} s: RSS {rss_now} MB; {last}; "
-                    f"load {os.getloadavg()[0]:.2f}")  # fmt: skip
+                behind = {m: v[-1][1] for m, v in backlog.items() if v}
+                say(f"{time.monotonic() - t0:.0f} s: RSS {rss_now} MB; backlog {behind}; "
+                    f"map {last}; load {os.getloadavg()[0]:.2f}")  # fmt: skip
                 nxt += every
                 continue
             if msg is None:
@@ -534,11 +550,12 @@ def run_soak(
             "receptors": None if st is None else st.stats.get("receptors"),
             "edges": None if st is None else st.stats.get("edges"),
             "map_growth": growth[m],
+            "backlog": backlog[m],
         }
     config = {
         "log": str(log), "modalities": modalities, "rate_per_node": rate, "batch": batch,
         "minutes": minutes, "recognition": recognition, "warmup_s": round(after, 1),
-        "every_s": every, "snapshot_every_s": snapshot_every,
+        "every_s": every, "snapshot_every_s": snapshot_every, "drain_s": drain,
     }  # fmt: skip
     return {
         "config": config,
@@ -567,6 +584,10 @@ def _p99_ratio(minutes: dict[str, dict[str, Any]]) -> float | None:
 
 def _round(x: float | None, n: int) -> float | None:
     return None if x is None or not math.isfinite(x) else round(x, n)
+
+
+def _interrupt(*_: object) -> None:
+    raise KeyboardInterrupt
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -613,6 +634,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--snapshot-every", type=float, default=30.0, help="the nodes' snapshot period (s)"
     )
+    p.add_argument(
+        "--drain",
+        type=float,
+        default=900.0,
+        help="seconds the feeder waits, after feeding, for the nodes to process what "
+        "they were sent (default 900)",
+    )
     p.add_argument("--keep", type=Path, help="keep the processes' logs and the database here")
     p.add_argument("--feeder", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
@@ -623,6 +651,9 @@ def main(argv: list[str] | None = None) -> int:
         p.error("--modalities: give at least two")
     if not args.log.is_file():
         p.error(f"--log {args.log}: no such file")
+
+    # SIGTERM ends the soak as Ctrl-C does: through the finally that stops the processes
+    signal.signal(signal.SIGTERM, _interrupt)
 
     def say(msg: str) -> None:
         print(f"soak: {msg}", file=sys.stderr, flush=True)
@@ -640,6 +671,7 @@ def main(argv: list[str] | None = None) -> int:
             every=args.every,
             warmup=args.warmup,
             snapshot_every=args.snapshot_every,
+            drain=args.drain,
             workdir=workdir,
             say=say,
         )
