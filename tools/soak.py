@@ -322,16 +322,19 @@ class _Procs:
                 raise RuntimeError(f"{name} exited (code {p.returncode}): {self.tail(name)}")
 
     def stop(self) -> dict[str, int | None]:
-        for p in self.procs.values():
-            if p.poll() is None:
-                p.send_signal(signal.SIGTERM)
+        """Stop the store last, so that it stores the nodes' final snapshots."""
         codes: dict[str, int | None] = {}
-        for name, p in self.procs.items():
-            try:
-                codes[name] = p.wait(30)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                codes[name] = p.wait(10)
+        last = [n for n in self.procs if n == "store"]
+        for group in ([n for n in self.procs if n != "store"], last):
+            for n in group:
+                if self.procs[n].poll() is None:
+                    self.procs[n].send_signal(signal.SIGTERM)
+            for n in group:
+                try:
+                    codes[n] = self.procs[n].wait(60)
+                except subprocess.TimeoutExpired:
+                    self.procs[n].kill()
+                    codes[n] = self.procs[n].wait(10)
         for f in self._logs:
             f.close()
         return codes
