@@ -12,7 +12,7 @@ import sys
 
 import pytest
 
-pytestmark = [pytest.mark.mesh, pytest.mark.soak, pytest.mark.timeout(600)]
+pytestmark = [pytest.mark.mesh, pytest.mark.soak, pytest.mark.slow, pytest.mark.timeout(600)]
 
 #: samples/s to each node: a node here takes some 5 000 (docs/reliability.md)
 RATE = 2000
