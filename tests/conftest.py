@@ -1,6 +1,9 @@
-"""Fixtures for the mesh tests: free ports, Zenoh sessions on loopback with
-multicast off, node/store subprocesses (ended by PID at teardown), and waiting
-on liveliness instead of sleeping."""
+"""Fixtures the tests share (tests never import each other, nor this file):
+free ports, Zenoh sessions on loopback with multicast off, node/store
+subprocesses (ended by PID at teardown), waiting on liveliness instead of
+sleeping, the real logs, and the learner-against-oracle comparison.
+Seeded input streams are in ``streams.py``, the zenohd helpers in
+``zenohd_mesh.py``."""
 
 from __future__ import annotations
 
@@ -35,6 +38,55 @@ def free_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
+
+
+@pytest.fixture
+def new_port() -> Callable[[], int]:
+    """A callable that gives a port nothing listens on (one per call)."""
+    return free_port
+
+
+@pytest.fixture
+def replay_log() -> Path:
+    """freiburg-079, or the ACES log shipped with the package without ../shared/data."""
+    aces = Path(__file__).resolve().parents[1] / "tools" / "data" / "aces-corrected.log.gz"
+    return FREIBURG if FREIBURG.is_file() else aces
+
+
+def _same_update(u: Any, v: Any, where: object) -> None:
+    """Two learners' Updates agree: ids, counts and poses exactly, floats within 1e-9."""
+    assert (u is None) == (v is None), where
+    if u is None or v is None:
+        return
+    assert (u.t, u.cls, u.pose, u.created, u.receptors, u.edges) == (
+        v.t,
+        v.cls,
+        v.pose,
+        v.created,
+        v.receptors,
+        v.edges,
+    ), where
+    assert u.similarity == pytest.approx(v.similarity, abs=1e-9), where
+    assert u.continuity == pytest.approx(v.continuity, abs=1e-9), where
+    assert [(h.id, h.seq_id, h.pose, h.sensors) for h in u.hypotheses] == [
+        (h.id, h.seq_id, h.pose, h.sensors) for h in v.hypotheses
+    ], where
+    for h, k in zip(u.hypotheses, v.hypotheses, strict=True):
+        assert h.activity == pytest.approx(k.activity, abs=1e-9), where
+    assert [(p.id, p.cls, p.kept) for p in u.imagined] == [
+        (p.id, p.cls, p.kept) for p in v.imagined
+    ], where
+    for p, q in zip(u.imagined, v.imagined, strict=True):
+        assert p.t == pytest.approx(q.t, abs=1e-9) and p.activity == pytest.approx(
+            q.activity, abs=1e-9
+        )
+
+
+@pytest.fixture
+def assert_same() -> Callable[[Any, Any, object], None]:
+    """``assert_same(u, v, where)``: the numba learner's Update ``u`` against the
+    reference's ``v`` (or None against None); ``where`` names the step on failure."""
+    return _same_update
 
 
 @pytest.fixture

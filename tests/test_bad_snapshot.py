@@ -17,7 +17,7 @@ from dtem.core.reference import ReferenceLearner
 from dtem.mesh import keys
 from streams import random_walk_events
 
-pytestmark = [pytest.mark.mesh, pytest.mark.timeout(240)]
+pytestmark = [pytest.mark.mesh, pytest.mark.slow, pytest.mark.timeout(240)]
 
 MOD = "laser_left"
 

@@ -78,6 +78,7 @@ def _same_events(a: list[dict[str, Any]], b: list[dict[str, Any]]) -> None:
         assert x == y
 
 
+@pytest.mark.slow
 @needs_data
 def test_replay_and_eval_of_bags_match_the_log(
     seattle_bags: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]

@@ -15,7 +15,7 @@ import pytest
 
 from dtem.mesh import keys
 
-pytestmark = [pytest.mark.mesh, pytest.mark.timeout(240)]
+pytestmark = [pytest.mark.mesh, pytest.mark.slow, pytest.mark.timeout(240)]
 
 
 def _payload(i: int, size: int = 1 << 20) -> bytes:

@@ -50,6 +50,7 @@ def _wait_for_line(mesh, p, text: str, timeout: float = 30.0) -> str:  # type: i
     raise AssertionError(f"{text!r} not in {mesh.log_of(p)}")
 
 
+@pytest.mark.slow
 @pytest.mark.mesh
 @pytest.mark.timeout(180)
 def test_node_and_store_print_one_line_at_start_and_at_exit(mesh, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
@@ -75,6 +76,7 @@ def test_node_and_store_print_one_line_at_start_and_at_exit(mesh, tmp_path: Path
     assert f"2 snapshot(s) stored this run, {db}: 1 map(s): dtem/{mesh.name}/maps/laser v2" in log
 
 
+@pytest.mark.slow
 @pytest.mark.mesh
 @pytest.mark.timeout(180)
 def test_a_landmark_takes_the_log_clock_during_a_replay(  # type: ignore[no-untyped-def]

@@ -13,7 +13,7 @@ from dtem import schemas as w
 from dtem.mesh import keys
 from dtem.mesh.feeder import Feeder
 
-pytestmark = [pytest.mark.mesh, pytest.mark.timeout(240)]
+pytestmark = [pytest.mark.mesh, pytest.mark.slow, pytest.mark.timeout(240)]
 
 MODS = ["laser_left", "laser_right"]
 

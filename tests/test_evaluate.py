@@ -331,6 +331,7 @@ def test_baselines_on_event_scans_only() -> None:
     assert (nn.queries, nn.revisits, nn.answered, nn.correct) == (4, 3, 3, 3)
 
 
+@pytest.mark.slow
 @needs_data
 def test_baselines_reproduce_the_readme_table() -> None:
     """README: freiburg 0.184/0.050 and 0.186/0.043; intel 0.170/0.004 and 0.102/0.022.

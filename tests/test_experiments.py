@@ -32,6 +32,7 @@ def test_params_keep_defaults_and_set_sensors():
     assert p.modality("other") == Params().default_modality
 
 
+@pytest.mark.slow
 @pytest.mark.mesh
 @pytest.mark.timeout(240)
 def test_fusion_experiment_through_zenoh_nodes_equals_in_process(mesh, tmp_path):

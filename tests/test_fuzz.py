@@ -144,7 +144,7 @@ def test_hostile_reference_fields_are_refused(path: tuple[str, ...], value: obje
         ReferenceLearner.from_bytes(msgpack.packb(doc))
 
 
-@pytest.mark.parametrize("eps", [2.0**56, 7.2e16, 1e300])
+@pytest.mark.parametrize("eps", [2.0**56, pytest.param(7.2e16, marks=pytest.mark.slow), 1e300])
 def test_a_huge_eps_makes_a_learner(eps: float) -> None:
     """Found by the fuzzer in a --params file: eps above 2**56 made the skip
     exponent negative and the learner's constructor raised ValueError (math

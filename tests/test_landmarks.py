@@ -126,6 +126,7 @@ def test_labels_attach_through_cross_edges_and_survive_a_restart(tmp_path):
     store.stop()
 
 
+@pytest.mark.slow
 @pytest.mark.mesh
 @pytest.mark.timeout(180)
 def test_landmark_and_locate_commands_on_a_live_mesh(

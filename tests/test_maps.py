@@ -11,17 +11,18 @@ import networkx as nx
 import pytest
 from dtem.tools.publish import split_scans
 
-from conftest import free_port
 from dtem import schemas as w
 from dtem.cli import main
 from dtem.core import Learner
 from dtem.mesh import keys
 from dtem.mesh.feeder import Feeder
 
-pytestmark = [pytest.mark.mesh, pytest.mark.timeout(180)]
+pytestmark = [pytest.mark.mesh, pytest.mark.slow, pytest.mark.timeout(180)]
 
 
-def test_map_ls_get_formats_and_errors(mesh, freiburg_scans, params_file, tmp_path, capsys):
+def test_map_ls_get_formats_and_errors(
+    mesh, freiburg_scans, params_file, tmp_path, capsys, new_port
+):
     mesh.store(tmp_path / "maps.db")
     mesh.node("laser_left", "--params", str(params_file), "--snapshot-every", "0")
     feeder = Feeder(mesh.transport, mesh.name, ["laser_left"], sync=False, rate=None)
@@ -88,6 +89,6 @@ def test_map_ls_get_formats_and_errors(mesh, freiburg_scans, params_file, tmp_pa
     assert "not a dtem snapshot" in fails("map", "get", *z, "broken")
     assert "corrupt snapshot" in fails("map", "get", *z, "damaged")
     assert "no node of 'nobody'" in fails("map", "get", *z, "nobody", "--live", "--timeout", "1")
-    nowhere = ["--mesh", mesh.name, "--connect", f"tcp/127.0.0.1:{free_port()}"]
+    nowhere = ["--mesh", mesh.name, "--connect", f"tcp/127.0.0.1:{new_port()}"]
     assert "no storage answers" in fails("map", "get", *nowhere, "laser_left", "--timeout", "1")
     assert "no storage answers" in fails("map", "ls", *nowhere, "--timeout", "1")

@@ -20,7 +20,7 @@ from dtem.core.fusion import run_fused
 from dtem.mesh import keys
 from dtem.mesh.feeder import Feeder
 
-pytestmark = [pytest.mark.mesh, pytest.mark.timeout(240)]
+pytestmark = [pytest.mark.mesh, pytest.mark.slow, pytest.mark.timeout(240)]
 
 MODS = ["laser_left", "laser_right"]
 

@@ -4,11 +4,12 @@ from __future__ import annotations
 
 from itertools import islice
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 
-from dtem.core import Learner, Params, ParamsError, Update
+from dtem.core import Learner, Params, ParamsError
 from dtem.core.reference import ReferenceLearner
 from streams import random_walk_events, random_walk_samples
 
@@ -16,39 +17,11 @@ DATA = (Path(__file__).resolve().parents[1] / ".." / "shared" / "data").resolve(
 FREIBURG = DATA / "carmen" / "freiburg-079-corrected.log.gz"
 
 
-def assert_same(u: Update | None, v: Update | None, where: object) -> None:
-    assert (u is None) == (v is None), where
-    if u is None or v is None:
-        return
-    assert (u.t, u.cls, u.pose, u.created, u.receptors, u.edges) == (
-        v.t,
-        v.cls,
-        v.pose,
-        v.created,
-        v.receptors,
-        v.edges,
-    ), where
-    assert u.similarity == pytest.approx(v.similarity, abs=1e-9), where
-    assert u.continuity == pytest.approx(v.continuity, abs=1e-9), where
-    assert [(h.id, h.seq_id, h.pose, h.sensors) for h in u.hypotheses] == [
-        (h.id, h.seq_id, h.pose, h.sensors) for h in v.hypotheses
-    ], where
-    for h, k in zip(u.hypotheses, v.hypotheses, strict=True):
-        assert h.activity == pytest.approx(k.activity, abs=1e-9), where
-    assert [(p.id, p.cls, p.kept) for p in u.imagined] == [
-        (p.id, p.cls, p.kept) for p in v.imagined
-    ], where
-    for p, q in zip(u.imagined, v.imagined, strict=True):
-        assert p.t == pytest.approx(q.t, abs=1e-9) and p.activity == pytest.approx(
-            q.activity, abs=1e-9
-        )
-
-
 @pytest.mark.parametrize("seed", [0, 1, 2])
 @pytest.mark.parametrize(
     "params", [Params(), Params(anticipation=False, c_t=0.0, m_keep=8, m_pub=8)]
 )
-def test_random_event_streams(seed: int, params: Params) -> None:
+def test_random_event_streams(seed: int, params: Params, assert_same: Any) -> None:
     fast, ref = Learner(params, modality="a"), ReferenceLearner(params, modality="a")
     for i, (t, k, s, pose) in enumerate(random_walk_events(2500, seed=seed)):
         assert_same(fast.feed_event(t, k, s, pose), ref.feed_event(t, k, s, pose), i)
@@ -75,8 +48,8 @@ def test_reserve_changes_nothing() -> None:
         reserved.reserve(-1)
 
 
-@pytest.mark.parametrize("seed", [0, 4])
-def test_samples_with_remote_input(seed: int) -> None:
+@pytest.mark.parametrize("seed", [0, pytest.param(4, marks=pytest.mark.slow)])
+def test_samples_with_remote_input(seed: int, assert_same: Any) -> None:
     p = Params(default_modality={"preprocess": {"smooth": 2}})
     fast = {m: Learner(p, modality=m) for m in "ab"}
     ref = {m: ReferenceLearner(p, modality=m) for m in "ab"}
@@ -99,8 +72,9 @@ def test_samples_with_remote_input(seed: int) -> None:
     assert cross > 100  # the remote input really made cross edges
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not FREIBURG.exists(), reason=f"shared data not found at {DATA}")
-def test_real_log_two_fused_halves() -> None:
+def test_real_log_two_fused_halves(assert_same: Any) -> None:
     from dtem.tools.logs import read_scans
 
     pp = {"kind": "quantiles", "bins": 12, "max_range": 10.0, "smooth": 3}

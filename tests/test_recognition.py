@@ -154,6 +154,7 @@ def test_keyframe_budget_and_restore_checks() -> None:
 needs_data = pytest.mark.skipif(not SEATTLE.exists(), reason=f"shared data not found at {DATA}")
 
 
+@pytest.mark.slow
 @needs_data
 def test_laser_hypotheses_are_verified_sorted_and_survive_a_snapshot() -> None:
     from dtem.tools.logs import load_scans

@@ -30,6 +30,7 @@ HYP_KEYS = ["id", "seq_id", "activity", "confidence", "verified", "offset", "pos
 pytestmark = pytest.mark.skipif(not SEATTLE.exists(), reason=f"shared data not found at {DATA}")
 
 
+@pytest.mark.slow
 def test_events_file_and_snapshot(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out, snap = tmp_path / "ev.jsonl", tmp_path / "map.dtem"
     assert main(["replay", str(SEATTLE), "--out", str(out), "--snapshot", str(snap)]) == 0

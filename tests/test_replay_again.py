@@ -19,7 +19,7 @@ import pytest
 from dtem import schemas as w
 from dtem.mesh import keys
 
-pytestmark = [pytest.mark.mesh, pytest.mark.timeout(300)]
+pytestmark = [pytest.mark.mesh, pytest.mark.slow, pytest.mark.timeout(300)]
 
 DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data"
 ACES = (DATA / "carmen" / "aces-corrected.log.gz").resolve()

@@ -102,6 +102,7 @@ def _strip_poses(j: dict[str, Any]) -> tuple[dict[str, Any], list[Any]]:
     return j, poses
 
 
+@pytest.mark.slow
 @pytest.mark.mesh
 @pytest.mark.timeout(300)
 def test_a_zenoh_robot_publishing_cdr_scans_builds_the_replay_map(mesh) -> None:  # type: ignore[no-untyped-def]

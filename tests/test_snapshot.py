@@ -39,14 +39,14 @@ def run(cls: type, n: int = 2500, restore_at: int | None = None):  # type: ignor
     return ups, lrn
 
 
-@pytest.mark.parametrize("cls", [Learner, ReferenceLearner])
+@pytest.mark.parametrize("cls", [Learner, pytest.param(ReferenceLearner, marks=pytest.mark.slow)])
 def test_runs_are_deterministic(cls: type) -> None:
     (u1, l1), (u2, l2) = run(cls), run(cls)
     assert u1 == u2
     assert l1.to_bytes() == l2.to_bytes()
 
 
-@pytest.mark.parametrize("cls", [Learner, ReferenceLearner])
+@pytest.mark.parametrize("cls", [Learner, pytest.param(ReferenceLearner, marks=pytest.mark.slow)])
 @pytest.mark.parametrize("at", [0, 1, 997, 2000])
 def test_restore_then_continue_equals_uninterrupted(cls: type, at: int) -> None:
     (u1, l1), (u2, l2) = run(cls), run(cls, restore_at=at)
@@ -243,22 +243,28 @@ def _hostile(snapshot: bytes, name: str, index: tuple[int, ...], value: int) -> 
     return _with_array(snapshot, name, put)
 
 
+def _slow(*args: object) -> object:
+    return pytest.param(*args, marks=pytest.mark.slow)
+
+
+# each case is a child process (~1 s): the quick loop keeps issue 15's crash and
+# the self-loop, `pytest -m slow` the rest
 @pytest.mark.parametrize(
     ("name", "index", "value", "field"),
     [
         ("gs", (5,), 10**6, "gs[G_L]"),  # the crash of issue 15: the run's last receptor
-        ("gs", (11,), 10**6, "gs[G_FREE]"),
-        ("gs", (14,), 10**6, "gs[G_NMODS]"),
-        ("gs", (7,), 10**6, "gs[G_ACT_N]"),
-        ("gs", (10,), 10**6, "gs[G_NEXT_DST]"),
-        ("gs", (13,), -(10**6), "gs[G_NFREE]"),
-        ("gs", (9,), -5, "gs[G_IMAG_ROW]"),
-        ("gs", (16,), 10**6, "gs[ACT]"),  # the first entry of the activity list
-        ("ri", (4, 3), 200, "ri[RI_MOD]"),
+        _slow("gs", (11,), 10**6, "gs[G_FREE]"),
+        _slow("gs", (14,), 10**6, "gs[G_NMODS]"),
+        _slow("gs", (7,), 10**6, "gs[G_ACT_N]"),
+        _slow("gs", (10,), 10**6, "gs[G_NEXT_DST]"),
+        _slow("gs", (13,), -(10**6), "gs[G_NFREE]"),
+        _slow("gs", (9,), -5, "gs[G_IMAG_ROW]"),
+        _slow("gs", (16,), 10**6, "gs[ACT]"),  # the first entry of the activity list
+        _slow("ri", (4, 3), 200, "ri[RI_MOD]"),
         ("ei", (2, 0), 0, "ri[RL_IN]"),  # an edge that follows itself (a loop), not a tail
-        ("clu_deg", (0,), 10**6, "clu_deg"),
-        ("clu_nbr_id", (0, 0), 10**6, "clu_nbr_id"),
-        ("clu_state", (1,), 10**6, "clu_state[prev_winner]"),
+        _slow("clu_deg", (0,), 10**6, "clu_deg"),
+        _slow("clu_nbr_id", (0, 0), 10**6, "clu_nbr_id"),
+        _slow("clu_state", (1,), 10**6, "clu_state[prev_winner]"),
     ],
 )
 def test_hostile_field_with_valid_checksum_is_refused(

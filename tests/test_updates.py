@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pickle
+from typing import Any
 
 import numpy as np
 import pytest
@@ -64,12 +65,11 @@ def test_batch_updates_survive_pickling_and_compare_with_eager_ones() -> None:
     assert all(isinstance(u, Update) for u in batch)
 
 
-def test_hypothesis_poses_when_only_some_receptors_have_one() -> None:
+def test_hypothesis_poses_when_only_some_receptors_have_one(assert_same: Any) -> None:
     """Receptors created without a pose, then a batch with poses: the batch's
     hypotheses name both kinds, each with its own creation pose (or None), as
     the reference records them."""
     from dtem.core.reference import ReferenceLearner
-    from test_oracle import assert_same
 
     t, k, s, pose = _stream(800, seed=7)
     fast, ref = Learner(modality="a"), ReferenceLearner(modality="a")

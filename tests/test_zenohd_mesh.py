@@ -18,12 +18,10 @@ from pathlib import Path
 
 import pytest
 
-from conftest import FREIBURG
 from dtem import schemas as w
 from dtem.core import Learner
 from dtem.mesh import keys
 from zenohd_mesh import (
-    REPO,
     ROUTER_CONFIG,
     Netns,
     Probe,
@@ -37,7 +35,7 @@ from zenohd_mesh import (
     users_file,
 )
 
-pytestmark = [pytest.mark.zenohd, pytest.mark.timeout(300)]
+pytestmark = [pytest.mark.zenohd, pytest.mark.slow, pytest.mark.timeout(300)]
 
 PORT = 7447
 
@@ -52,11 +50,6 @@ def net(tmp_path_factory):
         yield n
     finally:
         n.down()
-
-
-@pytest.fixture
-def replay_log() -> Path:
-    return FREIBURG if FREIBURG.is_file() else REPO / "tools" / "data" / "aces-corrected.log.gz"
 
 
 class Site:

@@ -7,22 +7,22 @@ from __future__ import annotations
 import json
 import subprocess
 import threading
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 import zenoh
 from dtem.tools.meshtool import wait_subscriber
 
-from conftest import free_port
 from zenohd_mesh import ROUTER_CONFIG, USERS, Zenohd, client_config, require_zenohd, users_file
 
-pytestmark = [pytest.mark.zenohd, pytest.mark.timeout(120)]
+pytestmark = [pytest.mark.zenohd, pytest.mark.slow, pytest.mark.timeout(120)]
 
 
 @pytest.fixture
-def server(tmp_path: Path):
+def server(tmp_path: Path, new_port: Callable[[], int]):
     zdir = require_zenohd(plugins=True)
-    ep = f"tcp/127.0.0.1:{free_port()}"
+    ep = f"tcp/127.0.0.1:{new_port()}"
     z = Zenohd(
         zdir,
         ROUTER_CONFIG / "server.json5",
@@ -185,10 +185,10 @@ def make_certs(d: Path) -> dict[str, Path]:
                                    ("other", "other.pem")]}  # fmt: skip
 
 
-def test_tls_variant(tmp_path):
+def test_tls_variant(tmp_path, new_port):
     zdir = require_zenohd(plugins=True)
     certs = make_certs(tmp_path / "certs")
-    ep = f"tls/127.0.0.1:{free_port()}"
+    ep = f"tls/127.0.0.1:{new_port()}"
     z = Zenohd(
         zdir,
         ROUTER_CONFIG / "server-tls.json5",
