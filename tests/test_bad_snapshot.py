@@ -38,7 +38,7 @@ def _message(mesh, lrn, learner: bytes) -> bytes:  # type: ignore[no-untyped-def
 def _put_stored(mesh, payloads: list[bytes]) -> None:  # type: ignore[no-untyped-def]
     """Put each payload to the maps key, one after the other, each once the
     store lists the one before (its writer keeps the order of arrival)."""
-    key = keys.maps(mesh.name, MOD)
+    key = keys.stored_map(mesh.name, MOD)
     for n, payload in enumerate(payloads, start=1):
         mesh.transport.put(key, payload)
         deadline = time.monotonic() + 20
@@ -57,7 +57,7 @@ def _status(mesh) -> w.Status:  # type: ignore[no-untyped-def]
 
 
 def _live_learner(mesh) -> bytes:  # type: ignore[no-untyped-def]
-    replies = [r for r in mesh.transport.get(keys.map_(mesh.name, MOD), timeout=10) if r.ok]
+    replies = [r for r in mesh.transport.get(keys.live_map(mesh.name, MOD), timeout=10) if r.ok]
     assert replies
     return w.decode(replies[0].payload, (w.Snapshot,), max_size=None).learner
 

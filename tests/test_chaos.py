@@ -32,7 +32,7 @@ def _whole(payload: bytes) -> int | None:
 
 def test_store_killed_during_a_burst_keeps_whole_versions(mesh, tmp_path) -> None:
     db = tmp_path / "maps.db"
-    key = keys.maps(mesh.name, "chaos")
+    key = keys.stored_map(mesh.name, "chaos")
     store = mesh.store(db, "--keep", "1000")
     stop = threading.Event()
     sent: list[int] = []
@@ -95,7 +95,7 @@ def test_node_killed_while_it_writes_snapshots_restores_and_learns_on(
     feeder.wait_ready(storage=True, timeout=60)
     feeder.feed(steps[:250])
     feeder.close()
-    key = keys.maps(mesh.name, mod)
+    key = keys.stored_map(mesh.name, mod)
     deadline = time.monotonic() + 30
     versions = 0
     while versions < 5 and time.monotonic() < deadline:
@@ -152,7 +152,7 @@ def test_time_going_backwards_or_jumping_hours_ahead(mesh, freiburg_scans, param
     assert st.rejected == {"time_backwards": 3}
     assert st.samples == 200 and st.last_sample_t == steps[199][0] + jump  # learned ones
     assert node.poll() is None
-    (reply,) = [r for r in mesh.transport.get(keys.map_(mesh.name, mod), timeout=10) if r.ok]
+    (reply,) = [r for r in mesh.transport.get(keys.live_map(mesh.name, mod), timeout=10) if r.ok]
     lrn = Learner.from_bytes(w.decode(reply.payload, (w.Snapshot,), max_size=None).learner)
     assert lrn.samples == 200
     times = np.array([e["t"] for e in lrn.to_json()["receptors"]])

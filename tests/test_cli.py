@@ -1,5 +1,6 @@
-"""The first hour of a new user: fast --help, start and exit lines of the node
-and the store, a landmark on the log's clock during a replay."""
+"""The first hour of a new user: a --help that loads no heavy module, start
+and exit lines of the node and the store, a landmark on the log's clock
+during a replay."""
 
 from __future__ import annotations
 

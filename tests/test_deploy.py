@@ -88,7 +88,7 @@ def test_access_control_covers_the_key_space():
         keys.activity(m, mod),
         keys.prediction(m, mod),
         keys.progress(m, mod),
-        keys.maps(m, mod),
+        keys.stored_map(m, mod),
         keys.activity(m, "landmarks"),
     ]
     reads = [f"dtem/{m}/**", keys.activity_all(m), keys.nodes_all(m), keys.stores_all(m)]
@@ -103,12 +103,12 @@ def test_access_control_covers_the_key_space():
         assert allowed(acl, user, "ingress", "declare_liveliness_subscriber", keys.nodes_all(m))
         assert allowed(acl, user, "egress", "liveliness_token", keys.node_token(m, mod, "ab12"))
     assert allowed(acl, "node", "ingress", "liveliness_token", keys.node_token(m, mod, "ab12"))
-    assert allowed(acl, "node", "ingress", "declare_queryable", keys.map_(m, mod))
+    assert allowed(acl, "node", "ingress", "declare_queryable", keys.live_map(m, mod))
     assert allowed(acl, "node", "ingress", "reply", keys.status(m, mod))
     landmarks = keys.samples(m, "landmarks")
     assert not allowed(acl, "node", "ingress", "put", landmarks)
     assert allowed(acl, "operator", "ingress", "put", landmarks)
-    assert not allowed(acl, "operator", "ingress", "put", keys.maps(m, mod))
+    assert not allowed(acl, "operator", "ingress", "put", keys.stored_map(m, mod))
     for msg in ("put", "delete", "declare_queryable", "liveliness_token", "reply"):
         assert not allowed(acl, "dashboard", "ingress", msg, f"dtem/{m}/{mod}/status"), msg
     assert not allowed(acl, "stranger", "ingress", "declare_subscriber", f"dtem/{m}/**")
@@ -120,7 +120,7 @@ def test_server_storage_keeps_the_maps_keys():
     (storage,) = st.values()
     assert storage["volume"]["id"] == "rocksdb"
     ke = zenoh.KeyExpr(storage["key_expr"])
-    assert ke.includes(zenoh.KeyExpr(keys.maps("lab", "laser_front")))
+    assert ke.includes(zenoh.KeyExpr(keys.stored_map("lab", "laser_front")))
     assert not ke.intersects(zenoh.KeyExpr(keys.activity("lab", "laser_front")))
 
 

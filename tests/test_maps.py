@@ -30,7 +30,7 @@ def test_map_ls_get_formats_and_errors(
     feeder.feed(list(split_scans(freiburg_scans[:80], ["laser_left"])))
     feeder.close()
     # two stored versions: on request, then after 20 more scans
-    sel = keys.map_(mesh.name, "laser_left") + "?snapshot=put"
+    sel = keys.live_map(mesh.name, "laser_left") + "?snapshot=put"
     first = w.decode(mesh.transport.get(sel)[0].payload, (w.Snapshot,), max_size=None)
     feeder = Feeder(mesh.transport, mesh.name, ["laser_left"], sync=False, rate=None)
     feeder.wait_ready(timeout=30)
@@ -39,7 +39,7 @@ def test_map_ls_get_formats_and_errors(
     second = w.decode(mesh.transport.get(sel)[0].payload, (w.Snapshot,), max_size=None)
     deadline = time.monotonic() + 10
     while time.monotonic() < deadline:  # until the store's writer has both (replies, no sleep)
-        r = mesh.transport.get(keys.maps(mesh.name, "laser_left") + "?versions")
+        r = mesh.transport.get(keys.stored_map(mesh.name, "laser_left") + "?versions")
         if r and len(msgpack.unpackb(r[0].payload)) == 2:
             break
     z = ["--mesh", mesh.name, "--connect", mesh.endpoint]
@@ -78,13 +78,15 @@ def test_map_ls_get_formats_and_errors(
 
     assert "no map at" in fails("map", "get", *z, "sonar")
     assert "no version 7" in fails("map", "get", *z, "laser_left", "--version", "7")
-    mesh.transport.put(keys.maps(mesh.name, "broken"), b"\x93 not a snapshot")
+    mesh.transport.put(keys.stored_map(mesh.name, "broken"), b"\x93 not a snapshot")
     mesh.transport.put(
-        keys.maps(mesh.name, "damaged"),
+        keys.stored_map(mesh.name, "damaged"),
         w.encode(w.Snapshot(header=second.header, learner=second.learner[:-40])),
     )
     deadline = time.monotonic() + 10
-    while time.monotonic() < deadline and not mesh.transport.get(keys.maps(mesh.name, "damaged")):
+    while time.monotonic() < deadline and not mesh.transport.get(
+        keys.stored_map(mesh.name, "damaged")
+    ):
         pass  # until the store has it (each get is answered by the store's writer)
     assert "not a dtem snapshot" in fails("map", "get", *z, "broken")
     assert "corrupt snapshot" in fails("map", "get", *z, "damaged")

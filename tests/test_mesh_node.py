@@ -79,14 +79,14 @@ def test_queries_restore_and_landmarks(bus):
     assert st.samples == 102 and st.peers == {"b": [nodes["b"].zid]}
     (summary,) = [
         w.decode(r.payload, (w.MapSummary,))
-        for r in tp.get(keys.map_("t", "a") + "?format=summary")
+        for r in tp.get(keys.live_map("t", "a") + "?format=summary")
     ]
     assert summary.stats["receptors"] == nodes["a"].learner.stats()["receptors"]
-    (gml,) = tp.get(keys.map_("t", "a") + "?format=graphml")
+    (gml,) = tp.get(keys.live_map("t", "a") + "?format=graphml")
     assert b"graphml" in gml.payload
-    (js,) = tp.get(keys.map_("t", "a") + "?format=json")
+    (js,) = tp.get(keys.live_map("t", "a") + "?format=json")
     assert isinstance(json.loads(js.payload), dict)
-    (bad,) = tp.get(keys.map_("t", "a") + "?format=nope")
+    (bad,) = tp.get(keys.live_map("t", "a") + "?format=nope")
     assert not bad.ok
     before = nodes["a"].learner.to_bytes()
     for n in nodes.values():

@@ -38,7 +38,7 @@ def status(mesh, mod: str) -> w.Status:
 
 
 def live_map(mesh, mod: str) -> w.Snapshot:
-    return get_one(mesh, keys.map_(mesh.name, mod), w.Snapshot)
+    return get_one(mesh, keys.live_map(mesh.name, mod), w.Snapshot)
 
 
 class ProgressWatch:
@@ -95,7 +95,7 @@ def test_two_nodes_store_feeder_equal_in_process_fusion(
     assert mesh.nodes.wait_for(lambda a: not a, 10)
     saved = {}
     for m in MODS:
-        snap = get_one(mesh, keys.maps(mesh.name, m), w.Snapshot)
+        snap = get_one(mesh, keys.stored_map(mesh.name, m), w.Snapshot)
         assert snap.learner == lrns[m].to_bytes()
         assert snap.header.samples == n1 and snap.header.modality == m
         saved[m] = snap.learner
@@ -129,13 +129,13 @@ def test_sigkill_noticed_within_a_second_and_restore(mesh, freiburg_scans, param
     feeder.close()
 
     # a snapshot on request, confirmed by the store
-    snap = get_one(mesh, keys.map_(mesh.name, "laser_right") + "?snapshot=put", w.Snapshot)
+    snap = get_one(mesh, keys.live_map(mesh.name, "laser_right") + "?snapshot=put", w.Snapshot)
     created = snap.header.created
     deadline = time.monotonic() + 10
     stored = False
     while not stored and time.monotonic() < deadline:
         # the store's writer may be behind the put: ask until its reply says it has it
-        replies = mesh.transport.get(keys.maps(mesh.name, "laser_right") + "?meta", timeout=5)
+        replies = mesh.transport.get(keys.stored_map(mesh.name, "laser_right") + "?meta", timeout=5)
         stored = any(r.ok and msgpack.unpackb(r.payload)["created"] == created for r in replies)
     assert stored
 

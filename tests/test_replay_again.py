@@ -127,7 +127,7 @@ def test_three_passes_into_one_node_are_learned_and_recognised(mesh, aces, tmp_p
     lrn = Learner(modality="laser")
     for o in offsets:
         run_fused({"laser": lrn}, shifted(log_steps(aces, ["laser"], limit=LIMIT), o))
-    replies = [r for r in mesh.transport.get(keys.map_(mesh.name, "laser"), timeout=10) if r.ok]
+    replies = [r for r in mesh.transport.get(keys.live_map(mesh.name, "laser"), timeout=10) if r.ok]
     assert replies
     snap = w.decode(replies[0].payload, (w.Snapshot,), max_size=None)
     assert snap.learner == lrn.to_bytes()

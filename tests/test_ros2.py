@@ -204,7 +204,7 @@ def test_a_zenoh_robot_publishing_cdr_scans_builds_the_replay_map(mesh) -> None:
             )
             done = p.samples
 
-        (reply,) = mesh.transport.get(keys.map_(mesh.name, "laser") + "?format=json")
+        (reply,) = mesh.transport.get(keys.live_map(mesh.name, "laser") + "?format=json")
         live, live_poses = _strip_poses(json.loads(reply.payload))
         learners, _ = replay(SEATTLE, modalities=["laser"])
         ref, ref_poses = _strip_poses(learners["laser"].to_json())

@@ -153,14 +153,14 @@ class Site:
 
     def live_map(self, mod: str, put: bool = False) -> w.Snapshot:
         assert self.probe is not None
-        sel = keys.map_(self.mesh, mod) + ("?snapshot=put" if put else "")
+        sel = keys.live_map(self.mesh, mod) + ("?snapshot=put" if put else "")
         snaps = list(iter_snapshots(self.probe.get(sel)))
         assert snaps, f"no live map of {mod}"
         return snaps[0]
 
     def stored(self, mod: str) -> w.Snapshot | None:
         assert self.probe is not None
-        snaps = list(iter_snapshots(self.probe.get(keys.maps(self.mesh, mod))))
+        snaps = list(iter_snapshots(self.probe.get(keys.stored_map(self.mesh, mod))))
         assert len(snaps) <= 1
         return snaps[0] if snaps else None
 

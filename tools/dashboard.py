@@ -422,7 +422,7 @@ class Dashboard:
         from dtem.mesh import keys
 
         st = self._mod(mod)
-        for r in self.tp.get(keys.map_(self.mesh, mod) + "?format=json", timeout=5.0):
+        for r in self.tp.get(keys.live_map(self.mesh, mod) + "?format=json", timeout=5.0):
             if not r.ok:
                 continue
             doc = json.loads(r.payload)

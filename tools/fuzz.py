@@ -423,7 +423,7 @@ class _Queries:
         self.node = MapperNode(bus.transport(), cfg)
         self.node.start()
         self.tp = bus.transport()
-        self.maps = keys.maps("f", "a")
+        self.maps = keys.stored_map("f", "a")
         self.tp.put(self.maps, base("snapshot")[:1000])
         self.tp.put(self.maps, b"second")
 
@@ -435,7 +435,7 @@ def check_query(target: str, params: str) -> str:
     if not _QUERIES:
         _QUERIES.append(_Queries())
     q = _QUERIES[0]
-    key = {"map": keys.map_("f", "a"), "status": keys.status("f", "a")}.get(target, q.maps)
+    key = {"map": keys.live_map("f", "a"), "status": keys.status("f", "a")}.get(target, q.maps)
     replies = q.tp.get(f"{key}?{params}", timeout=10)
     if not replies and target != "store":  # the store answers nothing for an absent version
         raise AssertionError(f"no reply to {key}?{params}")

@@ -48,7 +48,7 @@ def list_maps(transport: Any, mesh: str, *, timeout: float = 5.0) -> list[dict[s
 
     from dtem.mesh import keys
 
-    sel = keys.maps_all(mesh)
+    sel = keys.stored_maps_all(mesh)
     if not transport.wait_queryable(sel, timeout):
         raise ToolError(
             f"no storage answers {sel} within {timeout:g} s (mesh unreachable, "
@@ -114,11 +114,11 @@ def fetch_snapshot(
     if live:
         if version is not None:
             raise ToolError("--version reads the storage; --live has only the current map")
-        key = keys.map_(mesh, modality)
+        key = keys.live_map(mesh, modality)
         selector = key
         who = f"no node of {modality!r} answers {key}"
     else:
-        key = keys.maps(mesh, modality)
+        key = keys.stored_map(mesh, modality)
         selector = key if version is None else f"{key}?version={version}"
         who = f"no storage answers {key}"
     if not transport.wait_queryable(key, timeout):

@@ -112,7 +112,7 @@ def run(args: argparse.Namespace) -> int:
                 return 1
         log.info("stopping: final snapshot")
         node.stop()
-        version = stored_version(transport, keys.maps(args.mesh, args.modality))
+        version = stored_version(transport, keys.stored_map(args.mesh, args.modality))
         where = "no storage confirmed it" if version is None else f"stored as version {version}"
         print(
             f"dtem node: stopped; final snapshot written ({_map_line(node, start=False)}), {where}",

@@ -2,9 +2,11 @@
 
 Each module named in ``COMMANDS`` exposes ``register(subparsers)``, which adds
 its parser and sets ``func`` to a callable ``(args) -> int``. Modules import
-their heavy dependencies (numba, zenoh, rerun) inside that callable, so
-``dtem --help`` stays fast. Library code raises typed exceptions; only this
-module turns them into one line on stderr and an exit code.
+their heavy dependencies (numba, pydantic, rerun, rosbags, the learner, the
+node) inside that callable, so no ``--help`` imports them
+(tests/test_cli.py checks it; tools/bench/cli.py times it). Library code
+raises typed exceptions; only this module turns them into one line on stderr
+and an exit code.
 """
 
 from __future__ import annotations

@@ -16,9 +16,7 @@ __all__ = [
     "activity_all",
     "check_name",
     "events",
-    "map_",
-    "maps",
-    "maps_all",
+    "live_map",
     "modality_of",
     "node_token",
     "nodes_all",
@@ -28,6 +26,8 @@ __all__ = [
     "samples",
     "status",
     "store_token",
+    "stored_map",
+    "stored_maps_all",
     "stores_all",
 ]
 
@@ -77,7 +77,8 @@ def progress_all(m: str) -> str:
     return _k(m, "*", "progress")
 
 
-def map_(m: str, mod: str) -> str:
+def live_map(m: str, mod: str) -> str:
+    """The node's queryable for its map as it is now (``dtem/<m>/<mod>/map``)."""
     return _k(m, mod, "map")
 
 
@@ -85,11 +86,13 @@ def status(m: str, mod: str) -> str:
     return _k(m, mod, "status")
 
 
-def maps(m: str, mod: str) -> str:
+def stored_map(m: str, mod: str) -> str:
+    """Where a node puts its snapshots and a storage keeps them (``dtem/<m>/maps/<mod>``)."""
     return _k(m, "maps", mod)
 
 
-def maps_all(m: str) -> str:
+def stored_maps_all(m: str) -> str:
+    """Every stored map of mesh ``m``."""
     return _k(m, "maps", "**")
 
 

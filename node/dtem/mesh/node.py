@@ -160,10 +160,14 @@ class MapperNode:
         self._q: queue.SimpleQueue[tuple[_Kind, Any]] = queue.SimpleQueue()
         self._handles: list[Closeable] = []
         self._pubs: dict[str, Publisher] = {}
-        self._key_maps = keys.maps(m, mod)
+        self._key_maps = keys.stored_map(m, mod)
         self._thread: threading.Thread | None = None
         self._stopped = threading.Event()
-        self._dropped = 0  # written by callbacks only (a GIL-atomic += on an int)
+        # counted by the transport's callbacks, which may run on several of its
+        # threads at once: `+=` on an attribute is a read, an add and a write,
+        # not atomic even under the GIL, so a lock (taken only when dropping)
+        self._dropped = 0
+        self._dropped_lock = threading.Lock()
         # ---- state owned by the learner thread
         self.learner: LearnerLike = self._factory(params, mod)
         self.restored = False
@@ -217,7 +221,8 @@ class MapperNode:
 
         def on_input(s: Incoming) -> None:
             if self._q.qsize() >= limit:
-                self._dropped += 1
+                with self._dropped_lock:
+                    self._dropped += 1
             else:
                 enq((_Kind.INPUT, s))
 
@@ -230,7 +235,7 @@ class MapperNode:
         self._handles += [
             self.tp.subscribe(keys.samples(m, mod), on_input),
             self.tp.subscribe(keys.activity_all(m), on_remote),
-            self.tp.serve(keys.map_(m, mod), lambda q: enq((_Kind.MAP, q))),
+            self.tp.serve(keys.live_map(m, mod), lambda q: enq((_Kind.MAP, q))),
             self.tp.serve(keys.status(m, mod), lambda q: enq((_Kind.STATUS, q))),
             self.tp.watch(keys.nodes_all(m), lambda k, a: enq((_Kind.LIVE, (k, a)))),
         ]
@@ -843,7 +848,7 @@ class MapperNode:
 
     def _on_map(self, q: IncomingQuery) -> None:
         fmt = q.params.get("format", "snapshot")
-        key = keys.map_(self.cfg.mesh, self.cfg.modality)
+        key = keys.live_map(self.cfg.mesh, self.cfg.modality)
         if "snapshot" in q.params and q.params["snapshot"] in ("put", "1", "true", ""):
             snap = self.put_snapshot()
             q.reply(key, w.encode(snap))

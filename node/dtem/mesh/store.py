@@ -83,7 +83,7 @@ class MapStore:
         self.tp = transport
         self.mesh = mesh
         self.keep = keep
-        self.key_expr = keys.maps_all(mesh) if mesh is not None else "dtem/*/maps/**"
+        self.key_expr = keys.stored_maps_all(mesh) if mesh is not None else "dtem/*/maps/**"
         self.path = Path(db)
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)

@@ -17,7 +17,7 @@ from __future__ import annotations
 # member, as an edge's source or as a hypothesis. The list tails, read only
 # to append an edge, are apart (``rl``, int32, 2 × cap). A receptor's
 # stimulation is its class's (``cls_s``); RF_LATE is derived.
-REC_WORDS = 8
+REC_WORDS = 8  # 64-bit words per receptor record
 RF_ALPHA = 0  # activity α of the receptor's last event
 RF_T = 1  # trigger time t of its last event (or of the mirror's list)
 RF_LATE = 2  # after this time no internal input edge reaches it (readahead.py)
@@ -37,7 +37,7 @@ MAX_RECORDS = 2**31  # receptors or edges: their indices are int32
 # the receptor rows of the snapshot format (its version 2), in its order; its
 # stimulation row is no record field (indexing with RF_S fails) but the
 # receptor's class's entry of ``cls_s``
-RF_S = "s"
+RF_S = "s"  # the stimulation row of the snapshot (see above)
 SNAPSHOT_RF: tuple[int | str, ...] = (RF_ALPHA, RF_S, RF_T)
 SNAPSHOT_RI = (
     ("ri", RI_CLS), ("rf", RF_N), ("ri", RI_ID), ("ri", RI_SEQ), ("ri", RI_MOD),
@@ -49,7 +49,7 @@ SNAPSHOT_RI = (
 # 8 words (64 bytes, one cache line): float64 words (``ef``), and an int32
 # view (``ei``) whose fields follow the floats. Each edge is on two doubly
 # linked lists, its source's outputs and its target's inputs.
-EDGE_WORDS = 8
+EDGE_WORDS = 8  # 64-bit words per edge record
 EF_DELTA = 0  # expected delay δ from source to target
 EF_SIGMA = 1  # tolerance σ of the delay
 EF_OMEGA = 2  # weight ω
@@ -89,7 +89,7 @@ GF_H = 0  # continuity H
 GF_LAST_T = 1  # time of the last event, real or imagined
 GF_NEXT_T = 2  # when the scheduled anticipated event is due; NaN: none
 GF_NEXT_EXPECT = 3  # the time it is expected at (its imagined time)
-NGF = 4
+NGF = 4  # length of ``gf``
 
 # ------------------------------------------------ class table ``cls_tab``
 CT_START = 0  # start of the class's block in ``members``
@@ -120,7 +120,7 @@ P_MARGIN = 17  # anticipation margin, in σ
 P_MAXDELAY = 18  # no edge across a longer pause
 P_QSKIP = 19  # idle_input_skip(ε), derived
 P_LATE = 20  # √(2·P_QSKIP)·(1 + LATE_MARGIN), derived (readahead.py)
-NPF = 21
+NPF = 21  # length of ``pf``
 
 # --------------------------------------------------- int parameters ``pi``
 PI_M = 0  # M, entries kept in ACT
@@ -133,7 +133,7 @@ PI_OFF_ACT = 6  # where ACT starts in ``gs`` (M entries)
 PI_OFF_DREAM = 7  # where D starts (max_imagined + 1 entries)
 PI_OFF_BUNDLE = 8  # the mirrors of the last B lists, B per modality
 PI_OFF_BUNDLE_N = 9  # how many of them each modality has
-NPI = 10
+NPI = 10  # length of ``pi``
 
 # ------------------------------------------------ per-event output rows
 # Int row: the counts, then m_pub slots for each hypothesis field H_* (so that
@@ -146,15 +146,15 @@ OI_CREATED = 1  # the receptor created (storage row), -1: none
 OI_RECEPTORS = 2  # local receptors after the event
 OI_EDGES = 3  # internal edges after the event
 OI_NPRED = 4  # events imagined before it
-OI_FIXED = 5
+OI_FIXED = 5  # the counts above; the H_* blocks start here
 H_ROW = 0  # hypothesis field block: storage row
 H_SENSORS = 1  # its RI_SENSORS
 H_ID = 2  # its RI_ID
 H_SEQ = 3  # its RI_SEQ
 H_HASPOSE = 4  # its RI_HASPOSE
-NH = 5
+NH = 5  # hypothesis fields, each a block of m_pub slots in the int row
 OF_H = 0  # continuity H after the event
-OF_FIXED = 1
+OF_FIXED = 1  # the float row's fixed fields; the m_pub activities start here
 
 # exp(-x) underflows to 0.0 beyond _EXP_ZERO, and 1 - exp(-x) rounds to 1.0
 # beyond _EXP_ONE (exp(-x) < 2**-54): shortcuts that give the same floats.
