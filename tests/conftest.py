@@ -203,8 +203,10 @@ class Mesh:
         return p
 
     def node_keys(self, modality: str) -> set[str]:
+        from dtem.mesh import keys
+
         with self.nodes.cond:
-            return {k for k in self.nodes.alive if k.split("/")[3] == modality}
+            return {k for k in self.nodes.alive if (keys.node_of(k) or ("",))[0] == modality}
 
     def log_of(self, p: subprocess.Popen[bytes]) -> str:
         p.logfile.flush()  # type: ignore[attr-defined]

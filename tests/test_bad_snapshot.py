@@ -11,7 +11,7 @@ import msgpack
 import pytest
 from dtem.tools import fuzz
 
-from dtem import schemas as w
+from dtem import wire as w
 from dtem.core import Learner, Params, RemoteHypothesis
 from dtem.core.reference import ReferenceLearner
 from dtem.mesh import keys

@@ -84,7 +84,7 @@ def test_node_killed_while_it_writes_snapshots_restores_and_learns_on(
     would be counted as bad_snapshot and skipped) and keeps learning."""
     from dtem.tools.publish import split_scans
 
-    from dtem import schemas as w
+    from dtem import wire as w
     from dtem.mesh.feeder import Feeder
 
     mod = "laser_left"
@@ -128,7 +128,7 @@ def test_time_going_backwards_or_jumping_hours_ahead(mesh, freiburg_scans, param
     import numpy as np
     from dtem.tools.publish import split_scans
 
-    from dtem import schemas as w
+    from dtem import wire as w
     from dtem.core import Learner
     from dtem.mesh.feeder import Feeder
 
@@ -175,7 +175,7 @@ def test_flood_of_garbage_and_huge_messages(mesh, freiburg_scans, params_file) -
     stays bounded."""
     from dtem.tools.publish import split_scans
 
-    from dtem import schemas as w
+    from dtem import wire as w
     from dtem.mesh.feeder import Feeder
 
     mod = "laser_left"

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from dtem import schemas as w
+from dtem import wire as w
 from dtem.cli import COMMANDS, main
 from dtem.mesh import keys
 

@@ -9,7 +9,7 @@ from dtem.tools.dashboard import Dashboard, recording
 from dtem.tools.landmark import LandmarkClient
 from dtem.tools.publish import split_scans
 
-from dtem import schemas as w
+from dtem import wire as w
 from dtem.mesh import keys
 from dtem.mesh.feeder import Feeder
 

@@ -16,8 +16,9 @@ from dtem.tools import fuzz
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from dtem import schemas as w
+from dtem import wire as w
 from dtem.core import CorruptSnapshotError, Learner, SnapshotError
+from dtem.core.errors import InputError
 from dtem.core.reference import ReferenceLearner
 
 pytestmark = [pytest.mark.fuzz, pytest.mark.timeout(120)]
@@ -61,7 +62,7 @@ def test_a_length_field_of_2_31_does_not_allocate() -> None:
     doc["crc32"] = zlib.crc32(doc["body"])
     tracemalloc.start()
     try:
-        with pytest.raises(w.InputError):
+        with pytest.raises(InputError):
             w.decode(msgpack.packb(good), (w.Sample,))
         with pytest.raises(CorruptSnapshotError):
             Learner.from_bytes(msgpack.packb(doc))
@@ -116,7 +117,7 @@ def test_sample_whose_dtype_is_a_list_is_rejected(dtype: object) -> None:
     decode_input, an untyped error out of the node's input callback."""
     raw = msgpack.unpackb(fuzz._messages()["sample"], raw=False)
     raw["x"]["dtype"] = dtype
-    with pytest.raises(w.InputError):
+    with pytest.raises(InputError):
         w.decode_input(msgpack.packb(raw), (w.Sample,))
 
 

@@ -8,7 +8,7 @@ import json
 
 import pytest
 
-from dtem import schemas as w
+from dtem import wire as w
 from dtem.cli import main
 from dtem.mesh import keys
 from dtem.mesh.node import MapperNode, NodeConfig

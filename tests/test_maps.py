@@ -11,7 +11,7 @@ import networkx as nx
 import pytest
 from dtem.tools.publish import split_scans
 
-from dtem import schemas as w
+from dtem import wire as w
 from dtem.cli import main
 from dtem.core import Learner
 from dtem.mesh import keys

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from dtem import schemas as w
+from dtem import wire as w
 from dtem.core import Learner, Params
 from dtem.core.fusion import run_fused
 from dtem.mesh import keys
@@ -109,15 +109,17 @@ def test_no_storage_starts_a_new_map():
 def test_final_snapshot_is_confirmed_by_either_storage():
     import msgpack
 
+    from dtem.mesh.node.snapshots import confirms
+
     node = MapperNode(MemoryBus().transport(), NodeConfig(mesh="m", modality="a"))
     snap = node.snapshot()
     created = snap.header.created
     # dtem store answers ?meta with a small map
-    assert node._confirms(msgpack.packb({"key": "k", "version": 3, "created": created}), created)
-    assert not node._confirms(msgpack.packb({"created": created + 1.0}), created)
+    assert confirms(msgpack.packb({"key": "k", "version": 3, "created": created}), created)
+    assert not confirms(msgpack.packb({"created": created + 1.0}), created)
     # zenohd's storage manager ignores ?meta and returns the snapshot itself
-    assert node._confirms(w.encode(snap), created)
-    assert not node._confirms(b"\x00garbage", created)
+    assert confirms(w.encode(snap), created)
+    assert not confirms(b"\x00garbage", created)
 
 
 def test_batched_windowed_feed_equals_the_learner_and_bad_rows_are_rejected():

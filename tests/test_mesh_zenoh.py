@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from dtem.tools.publish import split_scans
 
-from dtem import schemas as w
+from dtem import wire as w
 from dtem.core import Learner
 from dtem.core.fusion import run_fused
 from dtem.mesh import keys

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from dtem import schemas as w
+from dtem import wire as w
 from dtem.mesh import keys
 
 pytestmark = [pytest.mark.mesh, pytest.mark.slow, pytest.mark.timeout(300)]

@@ -18,7 +18,7 @@ from dtem.tools.logs import load_scans
 from dtem.tools.replay import replay
 from rosbags.typesys import Stores, get_typestore
 
-from dtem import schemas as w
+from dtem import wire as w
 from dtem.mesh import keys
 
 DATA = (Path(__file__).resolve().parents[1] / ".." / "shared" / "data").resolve()

@@ -8,8 +8,8 @@ import msgpack
 import numpy as np
 import pytest
 
-from dtem import schemas as w
-from dtem.core.errors import InvalidSampleError
+from dtem import wire as w
+from dtem.core.errors import InputError, InvalidSampleError
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -119,7 +119,7 @@ def _raw(**kw):
     ],
 )
 def test_bad_payloads_raise_with_their_reason(payload, reason):
-    with pytest.raises(w.InputError) as info:
+    with pytest.raises(InputError) as info:
         w.decode(payload, (w.Sample, w.Event))
     assert info.value.reason == reason
 
@@ -159,7 +159,7 @@ def test_samples_batch_round_trip_and_rejections():
 
 def test_pack_gives_the_bytes_of_encode():
     """The node packs its own outputs without pydantic: same bytes as encode."""
-    from dtem.mesh.node import _pose
+    from dtem.mesh.node.outputs import pose_tuple as _pose
 
     h = {
         "id": 3,
@@ -269,3 +269,18 @@ def test_plain_samples_take_the_fast_path() -> None:
     nan["x"]["data"] = np.full(90, np.nan).tobytes()
     with pytest.raises(InvalidSampleError):
         w.decode_input(msgpack.packb(nan), (w.Sample,))
+
+
+def test_one_snapshot_format_name_and_old_headers_still_read():
+    """The wire's snapshot header and the learner's bytes name one format; a
+    header stored under the former wire name ("dtem-map") still decodes."""
+    from dtem.core.snapshot import FORMAT
+
+    header = {"mesh": "m", "modality": "a", "t": None, "created": 1.0, "params": {}, "counts": {}}
+    assert w.SnapshotHeader(**header).format == FORMAT == "dtem.map"
+    raw = {"v": w.SCHEMA_VERSION, "type": "snapshot", "learner": b"x"}
+    old = msgpack.packb({**raw, "header": {**header, "format": "dtem-map"}}, use_bin_type=True)
+    assert w.decode(old, (w.Snapshot,)).header.format == FORMAT
+    bad = msgpack.packb({**raw, "header": {**header, "format": "other"}}, use_bin_type=True)
+    with pytest.raises(w.MessageError):
+        w.decode(bad, (w.Snapshot,))

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 
-from dtem import schemas as w
+from dtem import wire as w
 from dtem.core import Learner
 from dtem.mesh import keys
 from zenohd_mesh import (

@@ -433,7 +433,7 @@ class Netns:
 def _probe_main(argv: list[str]) -> int:
     import argparse
 
-    from dtem import schemas as w
+    from dtem import wire as w
     from dtem.mesh import keys
     from dtem.mesh.session import ZenohOptions, open_session
     from dtem.mesh.transport import ZenohTransport
@@ -501,7 +501,7 @@ def _probe_main(argv: list[str]) -> int:
 
 
 def iter_snapshots(replies: list[tuple[str, bool, bytes]]) -> Iterator[Any]:
-    from dtem import schemas as w
+    from dtem import wire as w
 
     for _, ok, data in replies:
         if ok:

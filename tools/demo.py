@@ -267,8 +267,11 @@ def run_demo(
             cond = threading.Condition()
 
             def on_live(key: str, alive: bool) -> None:
+                # a node's modality, or "@stores" for a storage
+                node = keys.node_of(key)
+                what = "@stores" if node is None else node[0]
                 with cond:
-                    (up.add if alive else up.discard)(key.split("/")[2 if "@stores" in key else 3])
+                    (up.add if alive else up.discard)(what)
                     cond.notify_all()
 
             watches = [
@@ -353,7 +356,7 @@ def run_demo(
                 client.close()
                 feeder.close()
             feed_rate = len(steps) / max(time.monotonic() - t_feed, 1e-9)
-            from dtem import schemas as w
+            from dtem import wire as w
 
             status: dict[str, Any] = {}
             for m in every:

@@ -49,7 +49,7 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from dtem import schemas as w
+from dtem import wire as w
 from dtem.core import Learner, Params, RemoteHypothesis
 from dtem.core.errors import DtemError, InputError, SnapshotError
 from dtem.core.reference import ReferenceLearner

@@ -1,7 +1,7 @@
 """``dtem landmark``: give a landmark to a mesh's landmark node (ALGORITHM §6).
 
 ``dtem landmark --mesh M LABEL [--pose x,y,θ]`` publishes one
-:class:`dtem.schemas.Landmark` to ``dtem/M/landmarks/samples`` and reports what
+:class:`dtem.wire.Landmark` to ``dtem/M/landmarks/samples`` and reports what
 the landmark node made of it (a new landmark, or recognised with which
 activity); ``--interactive`` reads one label a line from stdin (an empty line
 repeats the last). The landmark node is a normal ``dtem node --modality
@@ -118,7 +118,7 @@ class LandmarkClient:
         self._pump(until=lambda: self.samples is not None, timeout=timeout)
 
     def _pump(self, until: Any, timeout: float) -> bool:
-        from dtem import schemas as w
+        from dtem import wire as w
         from dtem.core.errors import InputError
 
         deadline = time.monotonic() + timeout
@@ -163,7 +163,7 @@ class LandmarkClient:
     def _statuses(self, modality: str) -> list[Any]:
         """The status of every node of ``modality`` (``*``: all), asked now;
         replies that do not decode are skipped."""
-        from dtem import schemas as w
+        from dtem import wire as w
         from dtem.core.errors import InputError
         from dtem.mesh import keys
 
@@ -186,7 +186,7 @@ class LandmarkClient:
         wait: bool = True,
     ) -> GiveResult:
         """Publish one landmark; with ``wait``, until the node has processed it."""
-        from dtem import schemas as w
+        from dtem import wire as w
 
         w.check_label(label)
         if t == "mesh":
@@ -219,7 +219,7 @@ class LandmarkClient:
         return GiveResult(label, tf, True, rejected, recognised, act)
 
     def _rejection_reasons(self) -> dict[str, int]:
-        from dtem import schemas as w
+        from dtem import wire as w
         from dtem.mesh import keys
 
         for r in self.tp.get(keys.status(self.mesh, self.modality), timeout=self.timeout):
@@ -273,7 +273,7 @@ def _lines(stream: Iterable[str]) -> Iterable[str]:
 def run(args: argparse.Namespace) -> int:
     from dtem.tools.meshtool import open_transport
 
-    from dtem import schemas as w
+    from dtem import wire as w
     from dtem.core.errors import InputError
 
     if args.interactive == (args.label is not None):

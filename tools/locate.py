@@ -19,10 +19,10 @@ __all__ = ["locate", "register"]
 
 
 def locate(transport: Any, mesh: str, *, timeout: float = 5.0) -> list[Any]:
-    """The :class:`dtem.schemas.Status` of every node answering on ``mesh``, by modality."""
+    """The :class:`dtem.wire.Status` of every node answering on ``mesh``, by modality."""
     from dtem.tools.meshtool import live_nodes
 
-    from dtem import schemas as w
+    from dtem import wire as w
     from dtem.core.errors import InputError
     from dtem.mesh import keys
 

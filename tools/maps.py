@@ -32,7 +32,7 @@ FORMATS = ("dtem", "graphml", "json")
 
 
 def _decode_snapshot(payload: bytes, where: str) -> Any:
-    from dtem import schemas as w
+    from dtem import wire as w
     from dtem.core.errors import InputError
 
     try:
@@ -104,7 +104,7 @@ def fetch_snapshot(
     live: bool = False,
     timeout: float = 5.0,
 ) -> tuple[Any, Any]:
-    """``(dtem.schemas.Snapshot, dtem.core.Learner)`` of ``modality``, from the
+    """``(dtem.wire.Snapshot, dtem.core.Learner)`` of ``modality``, from the
     storage or (``live``) the running node; :class:`ToolError` otherwise."""
     from dtem.core import Learner
     from dtem.core.errors import SnapshotError

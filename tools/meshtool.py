@@ -89,6 +89,7 @@ def live_nodes(transport: Any, mesh: str, timeout: float) -> dict[str, set[str]]
     out: dict[str, set[str]] = {}
     for r in session.liveliness().get(keys.nodes_all(mesh), timeout=timeout):
         if r.ok is not None:
-            parts = str(r.ok.key_expr).split("/")
-            out.setdefault(parts[3], set()).add(parts[4])
+            node = keys.node_of(str(r.ok.key_expr))
+            if node is not None:
+                out.setdefault(node[0], set()).add(node[1])
     return out

@@ -281,7 +281,7 @@ def publish_log(
     stderr with ``progress``; ``on_plan`` is called once the nodes are ready,
     before the first sample.
     """
-    from dtem import schemas as w
+    from dtem import wire as w
     from dtem.mesh import keys
     from dtem.mesh.feeder import Feeder, FeedError
 

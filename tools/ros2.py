@@ -512,7 +512,7 @@ class Ros2Bridge:
     def _on_scan(self, item: tuple[str, bytes]) -> None:
         import numpy as np
 
-        from dtem import schemas as w
+        from dtem import wire as w
 
         from .bags import scan_ranges, stamp_seconds
 
@@ -535,7 +535,7 @@ class Ros2Bridge:
         self.counts["samples"] += 1
 
     def _on_activity(self, item: tuple[str, bytes]) -> None:
-        from dtem import schemas as w
+        from dtem import wire as w
         from dtem.core.errors import InputError
 
         try:

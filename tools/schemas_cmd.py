@@ -20,12 +20,12 @@ def register(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from dtem.schemas import check_json_schemas, write_json_schemas
+    from dtem.wire import check_json_schemas, write_json_schemas
 
     if args.check:
         drift = check_json_schemas(args.out)
         for name in drift:
-            print(f"{args.out}/{name} differs from dtem.schemas", file=sys.stderr)
+            print(f"{args.out}/{name} differs from dtem.wire", file=sys.stderr)
         return 1 if drift else 0
     for path in write_json_schemas(args.out):
         print(path)

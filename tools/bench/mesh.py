@@ -210,7 +210,7 @@ def start_node(port: int, mesh: str, tmp: Path) -> subprocess.Popen[bytes]:
 
 
 def bench_node(tp: Any, mesh: str, samples: list[Any]) -> dict[str, Any]:
-    from dtem import schemas as w
+    from dtem import wire as w
     from dtem.mesh import keys
     from dtem.mesh.feeder import Feeder
 
@@ -244,7 +244,7 @@ def bench_latency(tp: Any, mesh: str, samples: list[Any], n: int, paced: bool) -
     reports the last one processed (its progress message), so the processes
     stay awake, as in the raw back-to-back ping-pong.
     """
-    from dtem import schemas as w
+    from dtem import wire as w
     from dtem.mesh import keys
 
     arrived: list[tuple[float, bytes]] = []  # appended by Zenoh's callback thread
@@ -297,7 +297,7 @@ def bench_latency(tp: Any, mesh: str, samples: list[Any], n: int, paced: bool) -
 
 
 def learner_step(samples: list[Any]) -> dict[str, Any]:
-    from dtem import schemas as w
+    from dtem import wire as w
     from dtem.core import Learner, Params
 
     lrn = Learner(Params.model_validate(PARAMS), modality="bench")
@@ -329,7 +329,7 @@ def after_sleep(samples: list[Any]) -> tuple[float, float]:
     thread sleeps ``SLEEP`` before each sample, as a node's learner thread
     waits for the next live sample: one thread, no network, so whatever
     this adds to the warm figures is the machine's, not the node's."""
-    from dtem import schemas as w
+    from dtem import wire as w
     from dtem.core import Learner, Params
 
     lrn = Learner(Params.model_validate(PARAMS), modality="bench")
@@ -367,7 +367,7 @@ def main(argv: list[str] | None = None) -> int:
 
     import tempfile
 
-    from dtem import schemas as w
+    from dtem import wire as w
     from dtem.mesh import keys
     from dtem.mesh.session import loopback_options, open_session
     from dtem.mesh.transport import ZenohTransport

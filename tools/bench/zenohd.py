@@ -13,7 +13,7 @@ prefix, removed at the end), then for each path:
 - ``p2p``: no router; the publisher is a peer listening on the robot's address,
   the subscriber a peer connecting to it.
 
-Messages are real ``dtem.schemas.ActivityList`` encodings (``--hypotheses``
+Messages are real ``dtem.wire.ActivityList`` encodings (``--hypotheses``
 entries, as a node publishes after an event) on ``dtem/<m>/laser_left/activity``.
 
 - latency: ping-pong, one list at a time; the subscriber echoes each list on
@@ -51,7 +51,7 @@ USERS = {"node": "bench-node-pw", "dashboard": "bench-dash-pw", "operator": "ben
 
 
 def activity_list(mod: str, seq: int, t: float, n: int) -> bytes:
-    from dtem import schemas as w
+    from dtem import wire as w
 
     hyp = [
         w.HypothesisEntry(id=i, seq_id=i // 3, activity=1.0 / (i + 1), pose=(1.0 * i, 2.0, 0.5))

@@ -21,7 +21,7 @@ from typing import Any
 
 from dtem.tools.evaluate import Event, EventHypothesis
 
-from dtem import schemas as w
+from dtem import wire as w
 from dtem.core import Params
 from dtem.mesh import keys
 from dtem.mesh.feeder import Feeder

@@ -45,6 +45,7 @@ from .errors import CorruptSnapshotError, SnapshotVersionError
 from .params import Params
 from .recognition import KeyframeStore
 from .snapshot_check import check
+from .types import SNAPSHOT_FORMAT
 
 if TYPE_CHECKING:
     from .learner import Learner
@@ -52,7 +53,7 @@ if TYPE_CHECKING:
 
 __all__ = ["FORMAT", "VERSION", "decode", "encode", "read_header"]
 
-FORMAT = "dtem.map"
+FORMAT = SNAPSHOT_FORMAT
 VERSION = 3
 READABLE = (1, 2, 3)
 _V1_RI_NEXT_CLS = 9

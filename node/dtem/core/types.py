@@ -9,7 +9,19 @@ from __future__ import annotations
 from collections.abc import Iterator
 from typing import Any, NamedTuple
 
-__all__ = ["Hypothesis", "Pose", "Prediction", "RemoteHypothesis", "Update", "UpdateValues"]
+__all__ = [
+    "SNAPSHOT_FORMAT",
+    "Hypothesis",
+    "Pose",
+    "Prediction",
+    "RemoteHypothesis",
+    "Update",
+    "UpdateValues",
+]
+
+SNAPSHOT_FORMAT = "dtem.map"
+"""The one name of a map snapshot: of the learner's bytes (:mod:`.snapshot`) and
+of the wire's snapshot message that carries them (``dtem.wire.SnapshotHeader``)."""
 
 Pose = tuple[float, float, float]
 """``(x, y, θ)``: carried for evaluation and display only, never used to map."""

@@ -11,7 +11,7 @@ A :class:`Feeder` publishes ``(t, {modality: sample}, pose)`` steps to
   :func:`dtem.core.fusion.run_fused` (with ``--clock source``).
 - **windowed** (``sync=False``): at most ``window`` samples per node in flight;
   fusion then follows arrival order, as with live sensors. Without ``rate``
-  the samples go out in :class:`~dtem.schemas.Samples` batches of up to
+  the samples go out in :class:`~dtem.wire.Samples` batches of up to
   ``batch`` (one Zenoh message, one hand-over to the learner thread and one
   decoding per batch instead of per sample); a batch is sent when full and
   whenever the feeder is about to wait.
@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from dtem import schemas as w
+from dtem import wire as w
 from dtem.core.errors import DtemError, InputError
 from dtem.core.types import Pose
 

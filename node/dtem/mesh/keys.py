@@ -18,6 +18,7 @@ __all__ = [
     "events",
     "live_map",
     "modality_of",
+    "node_of",
     "node_token",
     "nodes_all",
     "prediction",
@@ -25,6 +26,7 @@ __all__ = [
     "progress_all",
     "samples",
     "status",
+    "store_of",
     "store_token",
     "stored_map",
     "stored_maps_all",
@@ -120,3 +122,21 @@ def modality_of(key: str) -> str | None:
     if len(parts) >= 4:
         return parts[2]
     return None
+
+
+def node_of(key: str) -> tuple[str, str] | None:
+    """``(modality, zid)`` of a node's liveliness token
+    ``dtem/<m>/@nodes/<mod>/<zid>``; None for any other key."""
+    parts = key.split("/")
+    if len(parts) != 5 or parts[0] != "dtem" or parts[2] != "@nodes":
+        return None
+    return parts[3], parts[4]
+
+
+def store_of(key: str) -> str | None:
+    """The zid of a storage's liveliness token ``dtem/<m>/@stores/<zid>``; None
+    for any other key."""
+    parts = key.split("/")
+    if len(parts) != 4 or parts[0] != "dtem" or parts[2] != "@stores":
+        return None
+    return parts[3]

@@ -1,9 +1,16 @@
 """A mapper node: one modality's learner on the mesh.
 
-Threads: transport callbacks only enqueue into one queue; one learner thread
-owns the learner and every counter, and does all decoding, learning,
-publishing and replying. Nothing else touches the state, so there are no
-locks around it.
+Threads: transport callbacks only enqueue into one queue (or count a drop);
+one learner thread owns the learner and every counter, and does all
+decoding, learning, publishing and replying. Nothing else touches that
+state, so there are no locks around it; the one count the callbacks keep
+(inputs dropped under overload) has its own lock.
+
+This module holds the node's life and its loop; the concerns it calls are
+apart: :mod:`.config` (flags, the learner protocol), :mod:`.sync` (lock-step
+fusion as pure functions), :mod:`.landmarks`, :mod:`.outputs` (what it
+publishes), :mod:`.snapshots` (put, restore, confirm) and
+:mod:`.queryables` (map and status queries).
 
 Inputs (``dtem/<m>/<mod>/samples``): samples, pre-computed events, landmarks.
 Landmarks (ALGORITHM §6): a landmark input's label is mapped to a class
@@ -29,83 +36,22 @@ import queue
 import threading
 import time
 from collections import deque
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
-from typing import Any, Literal, Protocol
+from collections.abc import Callable
+from typing import Any
 
-import msgpack
-
-from dtem import schemas as w
+from dtem import wire as w
 from dtem.core import Learner, Params
-from dtem.core.errors import DtemError, InputError, SnapshotError, TimeOrderError
-from dtem.core.types import Hypothesis, Pose, Prediction, RemoteHypothesis, Update
+from dtem.core.errors import InputError, SnapshotError, TimeOrderError
+from dtem.core.types import Prediction, RemoteHypothesis, Update
 
-from . import keys
-from .transport import Closeable, Incoming, IncomingQuery, Publisher, Transport
+from .. import keys
+from ..transport import Closeable, Incoming, IncomingQuery, Publisher, Transport
+from . import landmarks, outputs, queryables, snapshots, sync
+from .config import LearnerLike, NodeConfig
 
-__all__ = ["LearnerLike", "MapperNode", "NodeConfig", "NodeError"]
+__all__ = ["MapperNode"]
 
 log = logging.getLogger("dtem.mesh.node")
-
-Clock = Literal["source", "receipt"]
-
-
-class NodeError(DtemError):
-    """A node cannot start (bad configuration)."""
-
-
-class LearnerLike(Protocol):
-    """The learner API a node drives (:class:`dtem.core.Learner` and the reference)."""
-
-    params: Params
-
-    def feed_sample(self, t: float, x: Any, pose: Pose | None = None) -> Update | None: ...
-    def feed_event(
-        self, t: float, cls: int, similarity: float, pose: Pose | None = None
-    ) -> Update: ...
-    def feed_remote(
-        self,
-        modality: str,
-        hypotheses: Sequence[RemoteHypothesis | Hypothesis],
-        t: float | None = None,
-    ) -> None: ...
-    def anticipate(self, now: float) -> Prediction | None: ...
-    @property
-    def next_anticipation(self) -> float | None: ...
-    def to_bytes(self) -> bytes: ...
-    def stats(self) -> dict[str, int]: ...
-    def place_receptors(self, receptor: int, within: float) -> list[int]: ...
-    def seq_of(self, receptor: int) -> int: ...
-    def to_graphml(self) -> str: ...
-    def to_json(self) -> dict[str, Any]: ...
-    def cross_inputs(self, receptor: int) -> list[tuple[str, int, float]]: ...
-
-
-@dataclass(frozen=True)
-class NodeConfig:
-    """How a node runs (``dtem node`` flags)."""
-
-    mesh: str
-    modality: str
-    clock: Clock = "source"
-    restore: bool = True
-    snapshot_every: float | None = 60.0
-    """Seconds between periodic snapshots (None: only on request and at exit)."""
-    restore_timeout: float = 2.0
-    """How long to wait for a storage to answer at start."""
-    sync_timeout: float = 10.0
-    """How long a lock-step sample waits for its lists before going ahead."""
-    heartbeat: float = 0.5
-    max_payload: int = w.MAX_PAYLOAD
-    max_queued: int = 200_000
-    """Input messages (a ``Samples`` batch is one) queued beyond this are dropped
-    (reason ``overload``)."""
-    progress_every: int = 512
-    """Publish progress at least every this many processed inputs under load."""
-    landmark_reach: float = 20.0
-    """A landmark label names the receptors created within this many seconds
-    of the one its cross edge goes into (the same stretch of path): one input
-    labels a place, not one receptor (docs/experiments.md, experiment 5)."""
 
 
 class _Kind(enum.IntEnum):
@@ -120,16 +66,6 @@ class _Kind(enum.IntEnum):
 _Input = w.Sample | w.Samples | w.Event | w.Landmark
 _INPUT_TYPES: tuple[type[_Input], ...] = (w.Sample, w.Samples, w.Event, w.Landmark)
 _Pending = w.Sample | w.SampleRow | w.Event | w.Landmark
-
-
-@dataclass
-class _Remote:
-    msg: w.ActivityList
-    t_receipt: float | None
-
-
-def _pose(p: Pose | None) -> tuple[float, float, float] | None:
-    return None if p is None else (float(p[0]), float(p[1]), float(p[2]))
 
 
 class MapperNode:
@@ -173,7 +109,7 @@ class MapperNode:
         self.restored = False
         self.labels: dict[str, int] = {}
         """Landmark label -> event class (a landmark node); persisted with snapshots."""
-        self.remote_labels: dict[str, dict[int, str]] = {}
+        self.remote_labels: landmarks.RemoteLabels = {}
         """Remote modality -> {receptor id: landmark label}, from their lists."""
         self._rec_label: dict[int, str] = {}  # own receptor id -> its landmark label
         self._last_list: dict[str, Any] | None = None  # fields of the last list published
@@ -191,8 +127,8 @@ class MapperNode:
         self._last_mono = time.monotonic()
         self._seq: int | None = None
         self._pending: deque[tuple[_Pending, float]] = deque()
-        self._remote: dict[str, deque[_Remote]] = {}
-        self._recv: dict[str, tuple[str, int]] = {}  # modality -> (zid, lists received)
+        self._remote: dict[str, deque[sync.Remote]] = {}
+        self._recv: sync.Received = {}
         self._synced: set[str] = set()  # modalities the last lock-step input named
         self._snap_mono: float | None = None
         self._start_mono = time.monotonic()
@@ -278,35 +214,18 @@ class MapperNode:
             return
         if self._restore_from(key) or not self.rejected.get("bad_snapshot"):
             return
-        for version in self._older_versions(key):
+        for version in snapshots.older_versions(self.tp, key, self.cfg.restore_timeout):
             if self._restore_from(f"{key}?version={version}"):
                 log.warning("restored %s from version %d, the newest good one", key, version)
                 return
         log.error("no snapshot at %s could be restored: starting a new map", key)
-
-    def _older_versions(self, key: str) -> list[int]:
-        """Versions a storage keeps of ``key`` but the newest, newest first
-        (``dtem store``'s ``?versions``; none from a storage without it)."""
-        for r in self.tp.get(f"{key}?versions", timeout=self.cfg.restore_timeout):
-            if not r.ok:
-                continue
-            try:
-                listing = msgpack.unpackb(r.payload)[:64]  # a storage keeps a few
-                found = sorted({int(v["version"]) for v in listing}, reverse=True)
-            except Exception:  # zenohd's storage answers with the snapshot itself
-                continue
-            return found[1:]
-        return []
 
     def _restore_from(self, selector: str) -> bool:
         for r in self.tp.get(selector, timeout=self.cfg.restore_timeout):
             if not r.ok:
                 continue
             try:
-                snap = w.decode(r.payload, (w.Snapshot,), max_size=None)
-                if snap.header.modality != self.cfg.modality:
-                    raise w.MessageError(f"snapshot of modality {snap.header.modality!r}")
-                lrn = self._loader(snap.learner)
+                snap, lrn = snapshots.load(r.payload, self.cfg.modality, self._loader)
             except Exception as exc:  # typed errors expected; a loader's bug must not loop
                 self.rejected["bad_snapshot"] = self.rejected.get("bad_snapshot", 0) + 1
                 typed = isinstance(exc, InputError | SnapshotError)
@@ -324,7 +243,7 @@ class MapperNode:
                 mod: {int(i): lab for i, lab in ids.items()}
                 for mod, ids in snap.header.remote_labels.items()
             }
-            self._rec_label = self._receptor_labels(lrn, self.labels)
+            self._rec_label = landmarks.receptor_labels(lrn, self.labels)
             self.samples = snap.header.samples
             self.last_t = snap.header.t
             self.events = int(snap.header.counts.get("events", 0))
@@ -333,35 +252,12 @@ class MapperNode:
             return True
         return False
 
-    @staticmethod
-    def _receptor_labels(lrn: LearnerLike, labels: dict[str, int]) -> dict[int, str]:
-        """Own receptor id -> label, from the classes of a restored map."""
-        if not labels:
-            return {}
-        by_cls = {c: lab for lab, c in labels.items()}
-        return {
-            int(r["id"]): by_cls[int(r["cls"])]
-            for r in lrn.to_json()["receptors"]
-            if int(r["cls"]) in by_cls
-        }
-
     def landmark_of(self, receptor: int) -> tuple[str, float] | None:
-        """The strongest landmark label associated with own receptor ``receptor``
-        through cross edges, with the edge weight ω (ALGORITHM §6), or else
-        with the nearest in time of the receptors created within
-        ``landmark_reach`` seconds of it; None if none."""
-        if not self.remote_labels:
-            return None
-        for r in self.learner.place_receptors(receptor, self.cfg.landmark_reach):
-            try:
-                inputs = self.learner.cross_inputs(r)
-            except InputError:
-                return None
-            for mod, rid, omega in inputs:  # strongest first
-                label = self.remote_labels.get(mod, {}).get(rid)
-                if label is not None:
-                    return label, omega
-        return None
+        """The landmark label of own receptor ``receptor`` and its weight ω
+        (:func:`.landmarks.landmark_of`); None if none."""
+        return landmarks.landmark_of(
+            self.learner, self.remote_labels, receptor, self.cfg.landmark_reach
+        )
 
     # ----------------------------------------------------------------- the loop
     def _loop(self) -> None:
@@ -409,11 +305,11 @@ class MapperNode:
         elif kind is _Kind.LIVE:
             self._on_live(*item)
         elif kind is _Kind.MAP:
-            self._answer(item, self._on_map)
+            queryables.answer(item, self._on_map)
         elif kind is _Kind.STATUS:
             # the node's own key, not the query's: `dtem/M/*/status` gets one reply a node
             key = keys.status(self.cfg.mesh, self.cfg.modality)
-            self._answer(item, lambda q: q.reply(key, w.encode(self.status())))
+            queryables.answer(item, lambda q: q.reply(key, w.encode(self.status())))
 
     # ----------------------------------------------------------------- inputs
     def _reject(self, reason: str, detail: str, key: str) -> None:
@@ -468,18 +364,13 @@ class MapperNode:
         except InputError as exc:
             self._reject(exc.reason, str(exc), s.key)
             return
-        zid, n = self._recv.get(msg.modality, (msg.zid, 0))
-        if zid != msg.zid:  # the sender restarted: its numbering starts again
-            n = 0
+        n = sync.count_list(self._recv, msg.modality, msg.zid, msg.seq)
         if msg.seq != n:
             log.warning("list %s#%d from %s after %d lists", msg.modality, msg.seq, msg.zid, n)
-        self._recv[msg.modality] = (msg.zid, msg.seq + 1)
-        for h in msg.hypotheses:
-            if h.label is not None:
-                self.remote_labels.setdefault(msg.modality, {})[h.id] = h.label
+        landmarks.note_remote_labels(self.remote_labels, msg)
         self.lists_in += 1
         self.peers_seen.add(msg.modality)
-        self._remote.setdefault(msg.modality, deque()).append(_Remote(msg, self._stream_now()))
+        self._remote.setdefault(msg.modality, deque()).append(sync.Remote(msg, self._stream_now()))
 
     def _stream_now(self) -> float | None:
         if self.last_t is None:
@@ -487,16 +378,7 @@ class MapperNode:
         return self.last_t + (time.monotonic() - self._last_mono)
 
     def _ready(self, msg: _Pending) -> bool:
-        sync = getattr(msg, "sync", None)
-        if not sync:
-            return True
-        for mod, need in sync.items():
-            if mod == self.cfg.modality:
-                continue
-            _, got = self._recv.get(mod, ("", 0))
-            if got < need:
-                return False
-        return True
+        return sync.ready(getattr(msg, "sync", None), self.cfg.modality, self._recv)
 
     def _advance(self, *, force: bool = False) -> None:
         """Process the pending inputs that may go (all of them with ``force``)."""
@@ -515,26 +397,10 @@ class MapperNode:
         if not self._pending and self._remote and self.cfg.clock == "receipt":
             self._apply_remote(None, idle=True)
 
-    def _apply_remote(self, sync: dict[str, int] | None, *, idle: bool = False) -> None:
-        """Feed buffered lists: for modalities ``sync`` names, those numbered below
-        its count; for the others, all. When ``idle``, lists of modalities the last
-        lock-step input named stay for the next one."""
-        batch: list[_Remote] = []
-        for mod, buf in self._remote.items():
-            if idle and mod in self._synced:
-                continue
-            if sync is not None and mod in sync:
-                need = sync[mod]
-                while buf and buf[0].msg.seq < need:
-                    batch.append(buf.popleft())
-            else:
-                batch.extend(buf)
-                buf.clear()
-        if sync is not None:
-            self._synced = set(sync)
-        if not batch:
-            return
-        batch.sort(key=lambda r: (r.msg.t, r.msg.modality))
+    def _apply_remote(self, counts: dict[str, int] | None, *, idle: bool = False) -> None:
+        """Feed the buffered lists :func:`.sync.take_lists` picks for an input
+        carrying ``counts`` (None: not lock-step), in ``(t, modality)`` order."""
+        batch, self._synced = sync.take_lists(self._remote, counts, self._synced, idle=idle)
         for r in batch:
             entries = [
                 RemoteHypothesis(h.id, h.seq_id, h.activity, h.sensors) for h in r.msg.hypotheses
@@ -558,7 +424,7 @@ class MapperNode:
                 self.labels.setdefault(msg.label, cls)  # only once the learner took it
                 if u.created is not None:
                     self._rec_label[u.created] = msg.label
-                u = self._led_by_label(u, msg.label)
+                u = landmarks.led_by_label(lrn, u, msg.label, self._rec_label)
         except InputError as exc:
             self._reject(exc.reason, str(exc), keys.samples(self.cfg.mesh, self.cfg.modality))
             self._done_input(getattr(msg, "seq", None))
@@ -572,26 +438,6 @@ class MapperNode:
         if self.cfg.clock == "receipt":
             self._anticipate()
 
-    def _led_by_label(self, u: Update, label: str) -> Update:
-        """The list after a landmark input, led by a receptor of its label.
-
-        A typed-in landmark is certain, but the learner lists only receptors
-        that were already active: the first input of a label (the receptor
-        it creates) would name nothing, and other nodes could attach that
-        label only from its second input on (docs/experiments.md,
-        experiment 5). So the receptor it created, or else the newest of its
-        label, leads the list with activity 1 unless the list holds one."""
-        if any(self._rec_label.get(h.id) == label for h in u.hypotheses):
-            return u
-        own = [r for r, lab in self._rec_label.items() if lab == label]
-        if not own:
-            return u
-        r = u.created if u.created is not None else max(own)
-        lead = Hypothesis(r, self.learner.seq_of(r), 1.0, None, 1, 1.0)
-        others = tuple(h for h in u.hypotheses if h.id != r)
-        m_pub = self.learner.params.m_pub
-        return u._replace(hypotheses=(lead, *others)[:m_pub])
-
     def _done_input(self, seq: int | None) -> None:
         if seq is not None:
             self._seq = seq if self._seq is None else max(self._seq, seq)
@@ -599,53 +445,14 @@ class MapperNode:
         self._dirty = True
 
     def _publish_update(self, u: Update) -> None:
-        # the node's own outputs are built as plain maps and packed (w.pack), not
-        # as validated pydantic models: per event that was ~25 µs of the learner
-        # thread's time, on the path to the activity list. The event goes first:
-        # consumers (the dashboard) pair each list with the event before it, and
-        # Zenoh keeps the order (same priority; the express list flushes the event)
+        # the event goes first: consumers (the dashboard) pair each list with the
+        # event before it, and Zenoh keeps the order (same priority; the express
+        # list flushes the event)
         m = self.cfg.modality
         self.events += 1
         self.last_event_t = u.t
-        entries = []
-        for h in u.hypotheses:
-            lm = self.landmark_of(h.id)
-            entries.append(
-                {
-                    "id": int(h.id),
-                    "seq_id": int(h.seq_id),
-                    "activity": float(h.activity),
-                    "confidence": float(h.confidence),
-                    "verified": bool(h.verified),
-                    "offset": _pose(h.offset),
-                    "sensors": int(h.sensors),
-                    "pose": _pose(h.pose),
-                    "label": self._rec_label.get(h.id),
-                    "landmark": None if lm is None else lm[0],
-                    "landmark_weight": None if lm is None else float(lm[1]),
-                }
-            )
-        lst = {
-            "modality": m,
-            "zid": self.zid,
-            "seq": self.lists_out,
-            "t": float(u.t),
-            "receptors": int(u.receptors),
-            "continuity": float(u.continuity),
-            "hypotheses": entries,
-        }
-        ev = {
-            "t": float(u.t),
-            "cls": int(u.cls),
-            "similarity": float(u.similarity),
-            "pose": _pose(u.pose),
-            "sync": None,
-            "modality": m,
-            "n": self.events,
-            "created": None if u.created is None else int(u.created),
-            "continuity": float(u.continuity),
-        }
-        self._pubs["events"].put(w.pack(w.Event, ev))
+        lst = outputs.list_fields(u, m, self.zid, self.lists_out, self._rec_label, self.landmark_of)
+        self._pubs["events"].put(w.pack(w.Event, outputs.event_fields(u, m, self.events)))
         self._pubs["activity"].put(w.pack(w.ActivityList, lst))
         self._last_list = lst
         self.lists_out += 1
@@ -661,15 +468,7 @@ class MapperNode:
 
     def _publish_prediction(self, p: Prediction) -> None:
         self.predictions += 1
-        fields = {
-            "modality": self.cfg.modality,
-            "t": float(p.t),
-            "id": int(p.id),
-            "seq_id": int(p.seq_id),
-            "cls": int(p.cls),
-            "activity": float(p.activity),
-            "kept": bool(p.kept),
-        }
+        fields = outputs.prediction_fields(p, self.cfg.modality)
         self._pubs["prediction"].put(w.pack(w.Prediction, fields))
 
     def _anticipate(self) -> None:
@@ -681,10 +480,10 @@ class MapperNode:
 
     # ----------------------------------------------------------------- discovery
     def _on_live(self, key: str, alive: bool) -> None:
-        parts = key.split("/")
-        if len(parts) != 5:
+        node = keys.node_of(key)
+        if node is None:
             return
-        mod, zid = parts[3], parts[4]
+        mod, zid = node
         if zid == self.zid:
             return
         zs = self.peers.setdefault(mod, set())
@@ -740,22 +539,16 @@ class MapperNode:
                 self.put_snapshot()
 
     def snapshot(self) -> w.Snapshot:
-        lrn = self.learner
-        header = w.SnapshotHeader(
-            mesh=self.cfg.mesh,
-            modality=self.cfg.modality,
+        """The learner's snapshot, with the landmark maps in its header."""
+        return snapshots.snapshot_message(
+            self.cfg.mesh,
+            self.cfg.modality,
+            self.learner,
             t=self.last_t,
-            created=time.time(),
-            params=lrn.params.model_dump(mode="json"),
-            counts=dict(lrn.stats()),
             samples=self.samples,
-            labels=dict(self.labels),
-            remote_labels={
-                mod: {str(i): lab for i, lab in sorted(ids.items())}
-                for mod, ids in sorted(self.remote_labels.items())
-            },
+            labels=self.labels,
+            remote_labels=self.remote_labels,
         )
-        return w.Snapshot(header=header, learner=lrn.to_bytes())
 
     def put_snapshot(self) -> w.Snapshot:
         snap = self.snapshot()
@@ -774,28 +567,12 @@ class MapperNode:
             for r in self.tp.get(f"{self._key_maps}?meta=1", timeout=1.0):
                 if not r.ok:
                     continue
-                if self._confirms(r.payload, snap.header.created):
+                if snapshots.confirms(r.payload, snap.header.created):
                     log.info("final snapshot stored")
                     return
             if not self._pubs["maps"].matching:
                 break
         log.warning("final snapshot of %s not confirmed by a storage", self._key_maps)
-
-    @staticmethod
-    def _confirms(payload: bytes, created: float) -> bool:
-        """Whether a storage's reply holds the snapshot made at ``created``:
-        ``dtem store`` answers ``?meta`` with a small map; zenohd's storage
-        manager ignores the parameter and returns the snapshot itself."""
-        try:
-            meta = msgpack.unpackb(payload)
-        except Exception:
-            return False
-        if isinstance(meta, dict) and "created" in meta and "header" not in meta:
-            return bool(meta.get("created") == created)
-        try:
-            return w.decode(payload, (w.Snapshot,), max_size=None).header.created == created
-        except InputError:
-            return False
 
     def status(self) -> w.Status:
         rate_s = rate_e = 0.0
@@ -837,34 +614,13 @@ class MapperNode:
             max_delay=float(self.learner.params.max_delay),
         )
 
-    def _answer(self, q: IncomingQuery, fn: Callable[[IncomingQuery], None]) -> None:
-        try:
-            fn(q)
-        except Exception as exc:  # a bad query must not stop the node
-            log.warning("query %s failed: %s", q.key, exc)
-            q.reply_err(str(exc).encode())
-        finally:
-            q.finish()
-
     def _on_map(self, q: IncomingQuery) -> None:
-        fmt = q.params.get("format", "snapshot")
-        key = keys.live_map(self.cfg.mesh, self.cfg.modality)
-        if "snapshot" in q.params and q.params["snapshot"] in ("put", "1", "true", ""):
-            snap = self.put_snapshot()
-            q.reply(key, w.encode(snap))
-            return
-        if fmt == "snapshot":
-            q.reply(key, w.encode(self.snapshot()))
-        elif fmt == "summary":
-            st = dict(self.learner.stats())
-            q.reply(
-                key, w.encode(w.MapSummary(modality=self.cfg.modality, t=self.last_t, stats=st))
-            )
-        elif fmt == "graphml":
-            q.reply(key, self.learner.to_graphml().encode())
-        elif fmt == "json":
-            import json
-
-            q.reply(key, json.dumps(self.learner.to_json()).encode())
-        else:
-            q.reply_err(f"unknown format {fmt!r}: snapshot, summary, graphml, json".encode())
+        queryables.answer_map(
+            q,
+            keys.live_map(self.cfg.mesh, self.cfg.modality),
+            self.learner,
+            modality=self.cfg.modality,
+            t=self.last_t,
+            snapshot=self.snapshot,
+            put_snapshot=self.put_snapshot,
+        )

@@ -1,0 +1,174 @@
+"""msgpack in and out: :func:`encode` / :func:`pack` for what a node sends,
+:func:`decode` / :func:`decode_input` for what it receives (every malformed
+payload raises a :mod:`.errors` exception with its reason)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any, NamedTuple, TypeVar
+
+import msgpack
+import numpy as np
+import numpy.typing as npt
+from pydantic import ValidationError
+
+from dtem.core.errors import InputError
+from dtem.core.types import Pose
+
+from .errors import (
+    DecodeError,
+    MessageError,
+    PayloadTooLargeError,
+    SchemaVersionError,
+    WrongTypeError,
+)
+from .messages import MAX_PAYLOAD, MESSAGE_TYPES, SCHEMA_VERSION, Message, Sample
+
+__all__ = ["SampleRow", "decode", "decode_input", "encode", "pack", "plain_sample"]
+
+M = TypeVar("M", bound=Message)
+
+
+def encode(msg: Message) -> bytes:
+    """The msgpack bytes of ``msg``."""
+    return bytes(msgpack.packb(msg.model_dump(), use_bin_type=True))
+
+
+def pack(cls: type[Message], fields: Mapping[str, Any]) -> bytes:
+    """The bytes :func:`encode` gives for ``cls(**fields)``, without building and
+    validating the model: for a node's own outputs on its hot path. ``fields``
+    holds every field of ``cls`` but ``v`` and ``type``, in declaration order, as
+    plain Python values (nested models as such maps); tests/test_schemas.py checks
+    the bytes against :func:`encode`."""
+    return bytes(
+        msgpack.packb({"v": SCHEMA_VERSION, "type": cls.TYPE, **fields}, use_bin_type=True)
+    )
+
+
+_SAMPLE_KEYS = frozenset({"v", "type", "t", "x", "pose", "seq", "sync"})
+_ARRAY_KEYS = {"dtype", "shape", "data"}
+_FLOAT_SIZES = {"<f8": 8, "<f4": 4}
+
+
+class SampleRow(NamedTuple):
+    """One validated sample as a plain record: a row of a :class:`Samples` batch
+    (validated whole) or a plain :class:`Sample` (:func:`plain_sample`)."""
+
+    t: float
+    x: npt.NDArray[Any]
+    pose: Pose | None
+    seq: int | None
+    sync: None = None
+
+
+def plain_sample(raw: dict[str, Any]) -> SampleRow | None:
+    """The sample in ``raw`` (an unpacked ``sample`` message) as a :class:`SampleRow`,
+    when it is the plain case a sensor sends every few ms: float time, 1-D float
+    array, optional float pose and sequence number, no lock-step counts. Checked
+    without pydantic, whose model costs ~9 µs a sample warm and several times
+    that in a process that slept between samples, on the path to the activity
+    list (docs/performance.md).
+
+    None for anything else, which then goes through full validation and is
+    accepted or rejected there with its reason. It never accepts what full
+    validation rejects (tests/test_schemas.py compares the two).
+    """
+    if not raw.keys() <= _SAMPLE_KEYS or raw.get("sync") is not None:
+        return None
+    t, x, pose, seq = raw.get("t"), raw.get("x"), raw.get("pose"), raw.get("seq")
+    if type(t) is not float or not math.isfinite(t):
+        return None
+    if seq is not None and (type(seq) is not int or seq < 0):
+        return None
+    if pose is not None:
+        if type(pose) is not list or len(pose) != 3 or not all(type(c) is float for c in pose):
+            return None
+        pose = (pose[0], pose[1], pose[2])
+    if type(x) is not dict or x.keys() != _ARRAY_KEYS:
+        return None
+    dtype, shape, data = x["dtype"], x["shape"], x["data"]
+    size = _FLOAT_SIZES.get(dtype) if type(dtype) is str else None  # a list is unhashable
+    if (
+        size is None
+        or type(shape) is not list
+        or len(shape) != 1
+        or type(shape[0]) is not int
+        or shape[0] <= 0
+        or type(data) is not bytes
+        or len(data) != shape[0] * size
+    ):
+        return None
+    arr = np.frombuffer(data, dtype=x["dtype"])
+    if not np.isfinite(arr).all():
+        return None
+    return SampleRow(t, arr, pose, seq)
+
+
+def _unpack(
+    payload: bytes | bytearray | memoryview,
+    expect: tuple[type[M], ...] | None,
+    max_size: int | None,
+) -> tuple[type[Message], dict[str, Any]]:
+    """Size, msgpack, schema version and type checks: the message's class and map."""
+    if max_size is not None and len(payload) > max_size:
+        raise PayloadTooLargeError(f"payload of {len(payload)} bytes exceeds {max_size}")
+    try:
+        raw = msgpack.unpackb(payload, raw=False, strict_map_key=True)
+    except Exception as exc:  # msgpack raises several unrelated types
+        raise DecodeError(f"not msgpack: {exc}") from None
+    if not isinstance(raw, dict):
+        raise DecodeError(f"a message is a msgpack map, got {type(raw).__name__}")
+    v = raw.get("v")
+    if v != SCHEMA_VERSION:
+        raise SchemaVersionError(f"schema version {v!r}, this build reads {SCHEMA_VERSION}")
+    cls = MESSAGE_TYPES.get(str(raw.get("type")))
+    if cls is None or (expect is not None and cls not in expect):
+        allowed = [m.TYPE for m in expect] if expect else sorted(MESSAGE_TYPES)
+        raise WrongTypeError(f"message type {raw.get('type')!r}, expected one of {allowed}")
+    return cls, raw
+
+
+def _validate(cls: type[Message], raw: dict[str, Any]) -> Message:
+    try:
+        return cls.model_validate(raw)
+    except ValidationError as exc:
+        # errors raised by our own validators keep their type and reason
+        for err in exc.errors():
+            inner = (err.get("ctx") or {}).get("error")
+            if isinstance(inner, InputError):
+                raise inner from None
+        first = exc.errors()[0]
+        where = ".".join(str(p) for p in first["loc"])
+        raise MessageError(f"{cls.TYPE}: {where}: {first['msg']}") from None
+
+
+def decode(
+    payload: bytes | bytearray | memoryview,
+    expect: tuple[type[M], ...] | None = None,
+    *,
+    max_size: int | None = MAX_PAYLOAD,
+) -> M:
+    """Validate ``payload`` into a message of one of the ``expect`` types.
+
+    Raises an :class:`~dtem.core.errors.InputError` subclass (see the module
+    docstring) whose ``reason`` names what was wrong.
+    """
+    cls, raw = _unpack(payload, expect, max_size)
+    return _validate(cls, raw)  # type: ignore[return-value]
+
+
+def decode_input(
+    payload: bytes | bytearray | memoryview,
+    expect: tuple[type[M], ...] | None = None,
+    *,
+    max_size: int | None = MAX_PAYLOAD,
+) -> M | SampleRow:
+    """:func:`decode`, except that a plain sample (:func:`plain_sample`) comes
+    back as a :class:`SampleRow`: what a node does with every sample it learns."""
+    cls, raw = _unpack(payload, expect, max_size)
+    if cls is Sample:
+        row = plain_sample(raw)
+        if row is not None:
+            return row
+    return _validate(cls, raw)  # type: ignore[return-value]
