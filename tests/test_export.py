@@ -63,3 +63,23 @@ def test_cross_inputs_survive_a_snapshot() -> None:
     again = Learner.from_bytes(lrn.to_bytes())
     for rid in range(lrn.stats()["receptors"]):
         assert again.cross_inputs(rid) == lrn.cross_inputs(rid)
+
+
+def test_codec_and_exporters_need_only_the_learners_state() -> None:
+    """The circle is cut: a snapshot decodes to a LearnerState that exports
+    without any Learner being built, and a learner rebuilt from its state is
+    bit for bit the one that gave it."""
+    from dtem.core import snapshot
+    from dtem.core.export import map_graphml, map_json
+    from dtem.core.state import LearnerState
+
+    lrn = build(Learner)
+    data = lrn.to_bytes()
+    state = snapshot.decode(data)
+    assert isinstance(state, LearnerState) and state.remote_modalities == ["sonar"]
+    assert map_json(state) == lrn.to_json()
+    assert map_graphml(state) == lrn.to_graphml()
+    assert snapshot.encode(state) == data
+    again = Learner.from_state(lrn.state())
+    assert again.to_bytes() == data
+    assert again.feed_event(1e5, 3, 0.9) == lrn.feed_event(1e5, 3, 0.9)

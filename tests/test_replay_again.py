@@ -121,7 +121,6 @@ def test_three_passes_into_one_node_are_learned_and_recognised(mesh, aces, tmp_p
     from dtem.tools.publish import log_steps, shifted
 
     from dtem.core import Learner
-    from dtem.core.export import map_json
     from dtem.core.fusion import run_fused
 
     lrn = Learner(modality="laser")
@@ -132,7 +131,7 @@ def test_three_passes_into_one_node_are_learned_and_recognised(mesh, aces, tmp_p
     snap = w.decode(replies[0].payload, (w.Snapshot,), max_size=None)
     assert snap.learner == lrn.to_bytes()
     # and no edge spans a pause
-    assert max(e["delta"] for e in map_json(lrn)["edges"]) < st.max_delay
+    assert max(e["delta"] for e in lrn.to_json()["edges"]) < st.max_delay
 
 
 def test_a_pass_back_in_time_is_rejected_and_said(mesh, aces, tmp_path):

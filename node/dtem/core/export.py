@@ -1,4 +1,6 @@
-"""Map export: JSON and GraphML of receptors, edges and cross edges.
+"""Map export: JSON and GraphML of receptors, edges and cross edges, read
+from a :class:`~.state.LearnerState` (``Learner.state()``, or a decoded
+snapshot: no learner needs to be built).
 
 Node keys: ``r<id>`` for a local receptor, ``m:<modality>:<remote id>`` for a
 cross-mirror receptor. Creation poses are included where known.
@@ -6,75 +8,65 @@ cross-mirror receptor. Creation poses are included where known.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import Any
 from xml.sax.saxutils import escape, quoteattr
 
 from . import graph as g
-
-if TYPE_CHECKING:
-    from .learner import Learner
+from .state import LearnerState
 
 __all__ = ["graphml_of", "map_graphml", "map_json"]
 
 
-def _node_key(lrn: Learner, i: int, mods: list[str]) -> str:
-    ri = lrn._g.ri
-    mod = int(ri[g.RI_MOD, i])
-    if mod < 0:
-        return f"r{int(ri[g.RI_ID, i])}"
-    return f"m:{mods[mod]}:{int(ri[g.RI_ID, i])}"
-
-
-def map_json(lrn: Learner) -> dict[str, Any]:
-    """Receptors, mirrors, edges and cross edges as plain JSON-ready values."""
-    st = lrn._g
-    n = st.n_receptors
-    ri, rf, ei, ef = st.ri, st.rf, st.ei, st.ef
-    mods = lrn.remote_modalities
+def map_json(state: LearnerState) -> dict[str, Any]:
+    """Receptors, mirrors, edges and cross edges of a learner's state
+    (:meth:`~.learner.Learner.state`) as plain JSON-ready values."""
+    mods = state.remote_modalities
+    rmod, rid = state.ri(g.RI_MOD).tolist(), state.ri(g.RI_ID).tolist()
+    cls, seq = state.ri(g.RI_CLS).tolist(), state.ri(g.RI_SEQ).tolist()
+    alpha, t = state.rf(g.RF_ALPHA).tolist(), state.rf(g.RF_T).tolist()
+    poses = state.poses()
     receptors: list[dict[str, Any]] = []
     mirrors: list[dict[str, Any]] = []
     edges: list[dict[str, Any]] = []
     cross: list[dict[str, Any]] = []
-    for i in range(n):
-        mod = int(ri[g.RI_MOD, i])
+    keys: list[str] = []
+    for i in range(state.n_receptors):
+        mod = rmod[i]
         if mod < 0:
-            pose = lrn._rec_pose[i] if i < len(lrn._rec_pose) else None
+            pose = poses[i]
             receptors.append(
                 {
-                    "id": int(ri[g.RI_ID, i]),
-                    "cls": int(ri[g.RI_CLS, i]),
-                    "seq_id": int(ri[g.RI_SEQ, i]),
-                    "activity": float(rf[g.RF_ALPHA, i]),
-                    "t": float(rf[g.RF_T, i]),
+                    "id": rid[i],
+                    "cls": cls[i],
+                    "seq_id": seq[i],
+                    "activity": alpha[i],
+                    "t": t[i],
                     "pose": None if pose is None else list(pose),
                 }
             )
+            keys.append(f"r{rid[i]}")
         else:
-            mirrors.append(
-                {
-                    "modality": mods[mod],
-                    "id": int(ri[g.RI_ID, i]),
-                    "activity": float(rf[g.RF_ALPHA, i]),
-                    "t": float(rf[g.RF_T, i]),
-                }
-            )
-    for e in range(int(st.gs[g.G_HWM])):
-        src, dst = int(ei[g.EI_SRC, e]), int(ei[g.EI_DST, e])
+            mirrors.append({"modality": mods[mod], "id": rid[i], "activity": alpha[i], "t": t[i]})
+            keys.append(f"m:{mods[mod]}:{rid[i]}")
+    ef, ei = state.arrays["ef"], state.arrays["ei"]
+    src_row, dst_row = g.EI_SRC - g.EI_FIRST, g.EI_DST - g.EI_FIRST
+    for e in range(ef.shape[1]):
+        src, dst = int(ei[src_row, e]), int(ei[dst_row, e])
         if src < 0:
             continue  # a freed slot
         item = {
-            "src": _node_key(lrn, src, mods),
-            "dst": _node_key(lrn, dst, mods),
+            "src": keys[src],
+            "dst": keys[dst],
             "delta": float(ef[g.EF_DELTA, e]),
             "sigma": float(ef[g.EF_SIGMA, e]),
             "omega": float(ef[g.EF_OMEGA, e]),
             "lambda": float(ef[g.EF_LAM, e]),
             "tau": float(ef[g.EF_TAU, e]),
         }
-        (cross if ri[g.RI_MOD, src] >= 0 else edges).append(item)
+        (cross if rmod[src] >= 0 else edges).append(item)
     return {
-        "modality": lrn.modality,
-        "stats": lrn.stats(),
+        "modality": state.modality,
+        "stats": dict(state.counts),
         "receptors": receptors,
         "mirrors": mirrors,
         "edges": edges,
@@ -102,9 +94,9 @@ _EDGE_KEYS = (
 )
 
 
-def map_graphml(lrn: Learner) -> str:
-    """The map as a GraphML document (directed multigraph)."""
-    return graphml_of(map_json(lrn))
+def map_graphml(state: LearnerState) -> str:
+    """A learner's map as a GraphML document (directed multigraph)."""
+    return graphml_of(map_json(state))
 
 
 def graphml_of(m: dict[str, Any]) -> str:

@@ -10,7 +10,6 @@ machine's memory) raises OverflowError instead of wrapping indices around.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from itertools import repeat
 from typing import Any
@@ -23,7 +22,8 @@ from .errors import InvalidRemoteError, InvalidSampleError, ParamsError
 from .inputs import MAX_CLASS, check_event, check_pose, check_remote, check_time
 from .params import Params
 from .preprocess import Preprocessor, check_sample
-from .recognition import Recognizer
+from .recognition import KeyframeStore, Recognizer
+from .state import LearnerState, RecognitionState
 from .types import Hypothesis, Pose, Prediction, RemoteHypothesis, Update
 from .updates import Batch, new_hypothesis, prediction, predictions
 
@@ -320,39 +320,8 @@ class Learner:
                 )
             mod = self._remote_index[modality] = len(self._remote_index)
             self._g.gs[g.G_NMODS] = len(self._remote_index)
-        st = self._g
-        st.ensure(receptors=len(hyps))
-        best, best_alpha = -1, -math.inf
-        for h in hyps:
-            idx = self._mirror_of.get((mod, h.id))
-            if idx is None:
-                idx = st.n_receptors
-                st.gs[g.G_NREC] += 1
-                st.clear_receptor(idx)  # floats 0.0 (its event count too), ints -1
-                st.ri[g.RI_ID, idx] = h.id
-                st.ri[g.RI_MOD, idx] = mod
-                st.ri[g.RI_SENSORS, idx] = 1
-                st.ri[g.RI_HASPOSE, idx] = 0
-                self._mirror_of[(mod, h.id)] = idx
-                self._rec_pose.append(None)  # kept aligned with storage rows
-            st.rf[g.RF_ALPHA, idx] = h.activity
-            st.rf[g.RF_T, idx] = tl
-            st.ri[g.RI_SEQ, idx] = h.seq_id
-            if h.activity > best_alpha:
-                best, best_alpha = idx, h.activity
-        if best >= 0:
-            b, off, off_n = (
-                self.params.bundle,
-                int(st.pi[g.PI_OFF_BUNDLE]),
-                int(st.pi[g.PI_OFF_BUNDLE_N]),
-            )
-            cnt = int(st.gs[off_n + mod])
-            row = off + mod * b
-            if cnt == b:  # keep the last B lists: drop the oldest
-                st.gs[row : row + b - 1] = st.gs[row + 1 : row + b].copy()
-                cnt -= 1
-            st.gs[row + cnt] = best
-            st.gs[off_n + mod] = cnt + 1
+        made = self._g.feed_mirrors(mod, hyps, tl, self._mirror_of)
+        self._rec_pose += repeat(None, made)  # kept aligned with storage rows
 
     def anticipate(self, now: float) -> Prediction | None:
         """Imagine the earliest anticipated event due before ``now`` (ALGORITHM §4).
@@ -454,23 +423,126 @@ class Learner:
         """The whole state as one msgpack snapshot (see :mod:`.snapshot`)."""
         from .snapshot import encode
 
-        return encode(self)
+        return encode(self.state())
 
     @classmethod
     def from_bytes(cls, data: bytes) -> Learner:
         """Restore a learner from :meth:`to_bytes`; bit for bit the same state."""
-        from .snapshot import decode
+        from .snapshot import damage_is_corruption, decode
 
-        return decode(data)
+        state = decode(data)
+        with damage_is_corruption():
+            return cls.from_state(state)
 
     def to_json(self) -> dict[str, Any]:
         """The map as JSON-ready receptors, edges and cross edges."""
         from .export import map_json
 
-        return map_json(self)
+        return map_json(self.state())
 
     def to_graphml(self) -> str:
         """The map as GraphML (loadable by networkx)."""
         from .export import map_graphml
 
-        return map_graphml(self)
+        return map_graphml(self.state())
+
+    # ------------------------------------------------------------- state
+    def state(self) -> LearnerState:
+        """The learner as plain arrays and scalars (:mod:`.state`), in the
+        snapshot's layout. It shares memory with the learner: read it before
+        the next input."""
+        st = self._g
+        nrec, hwm = st.n_receptors, int(st.gs[g.G_HWM])
+        rf, ri = st.receptor_fields(nrec)
+        ef, ei = st.edge_fields(hwm)
+        arrays: dict[str, np.ndarray] = {
+            "rf": np.vstack((rf, self._pose_rows())),
+            "ri": ri,
+            "ef": ef,
+            "ei": ei,
+            "gs": st.gs,
+            "gf": st.gf,
+        }
+        for name, a in self._clusterer.arrays().items():
+            arrays["clu_" + name] = a
+        window = self._pre.state()
+        arrays["pre_window"] = np.array(window) if window else np.zeros((0, 0))
+        rec, recognition = self._recognizer, None
+        if rec is not None:
+            kf = rec.keyframes
+            recognition = RecognitionState(
+                None if kf is None else kf.arrays(),
+                None if kf is None else kf.beams,
+                rec.born,
+                list(rec.track),
+            )
+        return LearnerState(
+            modality=self.modality,
+            params=self.params,
+            arrays=arrays,
+            remote_index=dict(self._remote_index),
+            sample_dim=self.sample_dim,
+            clusterer_dim=self._clusterer.dim,
+            last_time=self.last_time,
+            samples=self.samples,
+            counts=self.stats(),
+            recognition=recognition,
+        )
+
+    @classmethod
+    def from_state(cls, state: LearnerState) -> Learner:
+        """The learner whose :meth:`state` is ``state`` (copied, not shared).
+        ``state`` is trusted: one from a snapshot is checked by :mod:`.snapshot`
+        first. Raises :class:`~.errors.CorruptSnapshotError` where its arrays
+        disagree with each other or with its parameters."""
+        lrn = cls(state.params, modality=state.modality)
+        arrays = state.arrays
+        lrn._g.restore(arrays, members_counted=state.members_counted)
+        clu = {k[4:]: v for k, v in arrays.items() if k.startswith("clu_")}
+        lrn._clusterer = Clusterer.from_arrays(
+            state.params.modality(state.modality).clustering, state.clusterer_dim, clu
+        )
+        window = arrays["pre_window"]
+        lrn._pre.restore(list(window) if window.size else [])
+        lrn._remote_index = dict(state.remote_index)
+        lrn.sample_dim = state.sample_dim
+        lrn.last_time = state.last_time
+        lrn.samples = state.samples
+        rec, saved = lrn._recognizer, state.recognition
+        if rec is not None and saved is not None:  # else an older map, or no verifying
+            rec.born, rec.track = saved.born.copy(), list(saved.track)
+            if saved.keyframes is not None and saved.beams is not None:
+                rec.keyframes = KeyframeStore.from_arrays(
+                    saved.beams, rec.p.max_keyframes, saved.keyframes
+                )
+        lrn._index(arrays["rf"][len(g.SNAPSHOT_RF) :])
+        return lrn
+
+    def _index(self, poses: np.ndarray) -> None:
+        """The Python-side indexes (mirrors, creation poses) from the arrays."""
+        st = self._g
+        n = st.n_receptors
+        mod, ids = st.ri[g.RI_MOD, :n], st.ri[g.RI_ID, :n]
+        mirrors = np.flatnonzero(mod >= 0)
+        self._mirror_of = dict(
+            zip(
+                zip(mod[mirrors].tolist(), ids[mirrors].tolist(), strict=True),
+                mirrors.tolist(),
+                strict=True,
+            )
+        )
+        self._local_at = np.flatnonzero(mod < 0).tolist()  # ids are dense, in order
+        rec_pose: list[Pose | None] = [None] * n
+        with_pose = np.flatnonzero((st.ri[g.RI_HASPOSE, :n] == 1) & (mod < 0))
+        for i, p in zip(with_pose.tolist(), poses[:, with_pose].T.tolist(), strict=True):
+            rec_pose[i] = (p[0], p[1], p[2])
+        self._rec_pose = rec_pose
+
+    def _pose_rows(self) -> np.ndarray:
+        """Creation poses as the snapshot's three receptor rows (0 where none)."""
+        st, n = self._g, self._g.n_receptors
+        rows = np.zeros((n, 3))
+        with_pose = np.flatnonzero(st.ri[g.RI_HASPOSE, :n] == 1).tolist()
+        if with_pose:
+            rows[with_pose] = [self._rec_pose[i] for i in with_pose]
+        return rows.T

@@ -3,8 +3,9 @@ doubling, and builds the parameter vectors the kernels take.
 
 - receptors ``rf``/``ri`` (4 floats, 8 ints) and their list tails ``rl``
   (int32, ``2 × cap``, read only to append an edge): local receptors and
-  cross-mirror receptors alike (``RI_MOD`` ≥ 0 for a mirror). Creation poses
-  are kept by the Learner, not here. Indices are int32: ``MAX_RECORDS``
+  cross-mirror receptors alike (``RI_MOD`` ≥ 0 for a mirror; their lists go
+  in through :meth:`GraphStore.feed_mirrors`). Creation poses are kept by
+  the Learner, not here. Indices are int32: ``MAX_RECORDS``
   (2**31) receptors or edges at most, 137 GB of records;
 - edges ``ef``/``ei`` (5 floats, 6 ints);
 - ``cls_tab`` and ``members``, the class blocks (classes.py), and ``cls_s``,
@@ -17,11 +18,14 @@ doubling, and builds the parameter vectors the kernels take.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
+from ..errors import CorruptSnapshotError
 from ..params import Params
+from ..types import Hypothesis, RemoteHypothesis
+from .classes import rebuild_members
 from .layout import (
     CT_CAP,
     CT_FIRST_CAP,
@@ -46,13 +50,19 @@ from .layout import (
     NH,
     OF_FIXED,
     OI_FIXED,
+    PI_OFF_BUNDLE,
     PI_OFF_BUNDLE_N,
     REC_WORDS,
+    RF_ALPHA,
     RF_LATE,
+    RF_T,
     RI_CLS,
     RI_FIRST_IN,
     RI_HASPOSE,
+    RI_ID,
     RI_MOD,
+    RI_SENSORS,
+    RI_SEQ,
     SNAPSHOT_RF,
     SNAPSHOT_RI,
 )
@@ -229,6 +239,90 @@ class GraphStore:
         self.ef, self.ei = _edge_records(cap)
         self.ef[:NEF, :n] = ef
         self.ei[EI_FIRST:, :n] = ei
+
+    # restoring and mirrors --------------------------------------------------------
+    def restore(self, arrays: dict[str, np.ndarray], *, members_counted: bool = True) -> None:
+        """The graph of a learner's state (``LearnerState.arrays``, checked by
+        the codec): records with room to grow, the class blocks rebuilt from
+        the receptors' classes, ``RF_LATE`` recomputed. Raises
+        :class:`~..errors.CorruptSnapshotError` where the arrays disagree with
+        each other or with the parameters, and ValueError for fields of the
+        wrong shape or out of range. ``members_counted`` False: ``gs[G_MEMBERS]``
+        was not saved and is set from the rebuilt blocks."""
+        nrec = arrays["rf"].shape[1]
+        hwm = arrays["ef"].shape[1]
+        self.gs = arrays["gs"].astype(np.int64)
+        self.gf = arrays["gf"].astype(np.float64)
+        self.set_receptors(
+            arrays["rf"][: len(SNAPSHOT_RF)], arrays["ri"], _doubled(64, max(nrec, 1))
+        )
+        self.set_edges(arrays["ef"], arrays["ei"], _doubled(128, max(hwm, 1)))
+        # blocks of caps 4, 8, ... take at most 4 slots per receptor
+        self.members = np.full(_doubled(256, 4 * nrec + 64), -1, dtype=np.int64)
+        self.ensure(max_cls=int(self.ri[RI_CLS, :nrec].max(initial=0)))
+        used = rebuild_members(self.ri, nrec, self.cls_tab, self.members)
+        if not members_counted:
+            self.gs[G_MEMBERS] = used
+        elif used != int(self.gs[G_MEMBERS]):
+            raise CorruptSnapshotError("snapshot classes do not match its counts")
+        if (
+            self.gs.size != int(self.pi[PI_OFF_BUNDLE_N]) + self.p.max_modalities
+            or self.gf.size != NGF
+        ):
+            raise CorruptSnapshotError("snapshot state does not match its parameters")
+        if int(self.gs[G_NREC]) != nrec or int(self.gs[G_HWM]) != hwm:
+            raise CorruptSnapshotError("snapshot counts do not match its arrays")
+        self.rebuild_late()  # derived, not saved
+
+    def feed_mirrors(
+        self,
+        mod: int,
+        hypotheses: Sequence[RemoteHypothesis | Hypothesis],
+        t: float,
+        mirror_of: dict[tuple[int, int], int],
+    ) -> int:
+        """Remote modality ``mod``'s activity list into its mirror receptors
+        (ALGORITHM §5): each entry's mirror (created on its first list, and
+        added to ``mirror_of``: ``(mod, remote id) -> storage row``) takes the
+        entry's activity, sequence id and time ``t``; the most active one joins
+        the modality's bundle, which keeps the last ``bundle`` lists. Returns
+        how many mirrors it created (the storage rows after the old ones)."""
+        self.ensure(receptors=len(hypotheses))
+        rf, ri = self.rf, self.ri
+        created = 0
+        best, best_alpha = -1, -math.inf
+        for h in hypotheses:
+            idx = mirror_of.get((mod, h.id))
+            if idx is None:
+                idx = self.n_receptors
+                self.gs[G_NREC] += 1
+                self.clear_receptor(idx)  # floats 0.0 (its event count too), ints -1
+                ri[RI_ID, idx] = h.id
+                ri[RI_MOD, idx] = mod
+                ri[RI_SENSORS, idx] = 1
+                ri[RI_HASPOSE, idx] = 0
+                mirror_of[(mod, h.id)] = idx
+                created += 1
+            rf[RF_ALPHA, idx] = h.activity
+            rf[RF_T, idx] = t
+            ri[RI_SEQ, idx] = h.seq_id
+            if h.activity > best_alpha:
+                best, best_alpha = idx, h.activity
+        if best >= 0:
+            self._push_bundle(mod, best)
+        return created
+
+    def _push_bundle(self, mod: int, mirror: int) -> None:
+        """``mirror`` into modality ``mod``'s bundle, the oldest out when full."""
+        b, off, off_n = self.p.bundle, int(self.pi[PI_OFF_BUNDLE]), int(self.pi[PI_OFF_BUNDLE_N])
+        gs = self.gs
+        cnt = int(gs[off_n + mod])
+        row = off + mod * b
+        if cnt == b:  # keep the last B lists: drop the oldest
+            gs[row : row + b - 1] = gs[row + 1 : row + b].copy()
+            cnt -= 1
+        gs[row + cnt] = mirror
+        gs[off_n + mod] = cnt + 1
 
     def edges_per_event(self) -> int:
         return 3 + int(self.gs[G_NMODS]) * self.p.bundle
