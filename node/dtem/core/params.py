@@ -137,7 +137,8 @@ def default_modalities() -> dict[str, ModalityParams]:
 
     - ``laser``: the whole scan (the in-process default for laser logs);
     - ``laser_left`` / ``laser_right``: the two halves (the mesh's default);
-    - ``sonar``: the 24-sonar ring (readings up to about 5 m).
+    - ``sonar``: the 24-sonar ring (readings up to about 5 m);
+    - ``motion``: the robot's forward speed and turn rate between scans.
 
     All are range quantiles (rotation-invariant): sector means found a new
     cluster on almost every scan and never recur on a revisit.
@@ -168,6 +169,11 @@ def default_modalities() -> dict[str, ModalityParams]:
         "sonar": ModalityParams(
             preprocess=PreprocessParams(kind="quantiles", bins=12, max_range=5.0, smooth=1),
             clustering=ClusteringParams(radius=0.1, eta_w=0.01, eta_n=0.001, hysteresis=0.1),
+        ),
+        # forward speed and turn rate (m/s, rad/s) over 0.5: turns, straights, stops
+        "motion": ModalityParams(
+            preprocess=PreprocessParams(kind="none", scale=0.5, smooth=4),
+            clustering=ClusteringParams(radius=0.15),
         ),
     }
 
@@ -219,6 +225,14 @@ class Params(_Frozen):
     kappa_x: float = Field(1.3, ge=0.0, description="maximal additive influence of cross edges")
     c_xd: float = Field(0.1, ge=0.0, le=1.0, description="inactive cross-edge decay")
     bundle: int = Field(3, ge=1, le=64, description="B: cross-edge bundle, lists back in time")
+    cross_agreement: float = Field(
+        0.25,
+        ge=0.0,
+        le=1.0,
+        description="a receptor its own modality recognises is a new place when another "
+        "modality, sure where it is, has cross edges into it and none brings this much "
+        "activity (aliased here, told apart there; docs/algorithm.md change 7); 0: off",
+    )
     max_modalities: int = Field(16, ge=1, le=256, description="remote modalities a node fuses")
     # anticipation
     anticipation: bool = Field(True, description="imagine missed events (ALGORITHM §4)")
