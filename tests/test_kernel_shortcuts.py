@@ -126,6 +126,7 @@ def test_late_times_bound_every_input_and_leave_most_receptors_past_them() -> No
         assert np.mean(late < ups[-1].t) > 0.5  # the shortcut is taken
 
 
+@pytest.mark.slow
 def test_a_map_growing_past_touch_from_stops_keeping_late_times_and_changes_no_bit() -> None:
     ev = list(random_walk_events(36_000, places=30_000, per_class=10, seed=6))
     t, k, s, pose = (np.array(c) for c in zip(*ev, strict=True))

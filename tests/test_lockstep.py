@@ -63,3 +63,6 @@ def test_liveliness_keys_are_read_by_the_key_helpers() -> None:
     assert keys.store_of(keys.store_token("m", "abc")) == "abc"
     assert keys.store_of(tok) is None
     assert keys.node_of(keys.activity("m", "laser")) is None
+    assert keys.output_of(keys.activity("m", "laser")) == ("laser", "activity")
+    assert keys.output_of(keys.stored_map("m", "laser")) is None
+    assert keys.output_of(tok) is None and keys.output_of(keys.live_map("m", "a")) == ("a", "map")

@@ -48,7 +48,8 @@ def test_reserve_changes_nothing() -> None:
         reserved.reserve(-1)
 
 
-@pytest.mark.parametrize("seed", [0, pytest.param(4, marks=pytest.mark.slow)])
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 4])
 def test_samples_with_remote_input(seed: int, assert_same: Any) -> None:
     p = Params(default_modality={"preprocess": {"smooth": 2}})
     fast = {m: Learner(p, modality=m) for m in "ab"}

@@ -174,15 +174,16 @@ class Dashboard:
         self.texts += 1
 
     def _handle(self, s: Any) -> None:
-        from dtem import schemas as w
+        from dtem import wire as w
         from dtem.core.errors import InputError
+        from dtem.mesh import keys
 
         if s.delete:
             return
-        parts = s.key.split("/")
-        if len(parts) != 4 or parts[2] == "maps":
+        out = keys.output_of(s.key)
+        if out is None:
             return  # snapshots and anything else that is not a node's output
-        mod, kind = parts[2], parts[3]
+        mod, kind = out
         self.messages += 1
         expect: dict[str, tuple[type[w.Message], ...]] = {
             "events": (w.Event,),
@@ -332,7 +333,7 @@ class Dashboard:
     def _poll_counts(self, mod: str) -> None:
         import rerun as rr
 
-        from dtem import schemas as w
+        from dtem import wire as w
         from dtem.mesh import keys
 
         for r in self.tp.get(keys.status(self.mesh, mod), timeout=2.0):

@@ -21,6 +21,7 @@ __all__ = [
     "node_of",
     "node_token",
     "nodes_all",
+    "output_of",
     "prediction",
     "progress",
     "progress_all",
@@ -140,3 +141,12 @@ def store_of(key: str) -> str | None:
     if len(parts) != 4 or parts[0] != "dtem" or parts[2] != "@stores":
         return None
     return parts[3]
+
+
+def output_of(key: str) -> tuple[str, str] | None:
+    """``(modality, kind)`` of a node's key ``dtem/<m>/<mod>/<kind>`` (``samples``,
+    ``events``, ``activity``, ...); None for a stored map, a token or any other key."""
+    parts = key.split("/")
+    if len(parts) != 4 or parts[0] != "dtem" or parts[2] == "maps" or parts[2].startswith("@"):
+        return None
+    return parts[2], parts[3]
