@@ -16,7 +16,7 @@ import pytest
 
 from dtem.mesh import keys
 
-pytestmark = [pytest.mark.mesh, pytest.mark.timeout(240)]
+pytestmark = [pytest.mark.mesh, pytest.mark.slow, pytest.mark.timeout(240)]
 
 
 def _payload(i: int, size: int = 1 << 20) -> bytes:
@@ -33,7 +33,7 @@ def _whole(payload: bytes) -> int | None:
 
 def test_store_killed_during_a_burst_keeps_whole_versions(mesh, tmp_path) -> None:
     db = tmp_path / "maps.db"
-    key = keys.maps(mesh.name, "chaos")
+    key = keys.stored_map(mesh.name, "chaos")
     store = mesh.store(db, "--keep", "1000")
     stop = threading.Event()
     sent: list[int] = []
@@ -77,7 +77,7 @@ def test_store_killed_during_a_burst_keeps_whole_versions(mesh, tmp_path) -> Non
 
 
 def _store_status(mesh):  # type: ignore[no-untyped-def]
-    from dtem import schemas as w
+    from dtem import wire as w
 
     replies = [r for r in mesh.transport.get(keys.stores_status_all(mesh.name), timeout=10) if r.ok]
     assert len(replies) == 1
@@ -92,7 +92,7 @@ def test_store_disk_full_keeps_answering_and_keeps_whole_versions(mesh, tmp_path
     gets with the newest whole version byte for byte, and the database passes
     ``PRAGMA integrity_check``."""
     db = tmp_path / "maps.db"
-    key = keys.maps(mesh.name, "chaos")
+    key = keys.stored_map(mesh.name, "chaos")
     store = mesh.store(db, "--keep", "1000", "--max-mb", "8")
     sent = 40
     for i in range(sent):
@@ -139,7 +139,7 @@ def test_node_killed_while_it_writes_snapshots_restores_and_learns_on(
     would be counted as bad_snapshot and skipped) and keeps learning."""
     from dtem.tools.publish import split_scans
 
-    from dtem import schemas as w
+    from dtem import wire as w
     from dtem.mesh.feeder import Feeder
 
     mod = "laser_left"
@@ -150,7 +150,7 @@ def test_node_killed_while_it_writes_snapshots_restores_and_learns_on(
     feeder.wait_ready(storage=True, timeout=60)
     feeder.feed(steps[:250])
     feeder.close()
-    key = keys.maps(mesh.name, mod)
+    key = keys.stored_map(mesh.name, mod)
     deadline = time.monotonic() + 30
     versions = 0
     while versions < 5 and time.monotonic() < deadline:
@@ -183,7 +183,7 @@ def test_time_going_backwards_or_jumping_hours_ahead(mesh, freiburg_scans, param
     import numpy as np
     from dtem.tools.publish import split_scans
 
-    from dtem import schemas as w
+    from dtem import wire as w
     from dtem.core import Learner
     from dtem.mesh.feeder import Feeder
 
@@ -207,7 +207,7 @@ def test_time_going_backwards_or_jumping_hours_ahead(mesh, freiburg_scans, param
     assert st.rejected == {"time_backwards": 3}
     assert st.samples == 200 and st.last_sample_t == steps[199][0] + jump  # learned ones
     assert node.poll() is None
-    (reply,) = [r for r in mesh.transport.get(keys.map_(mesh.name, mod), timeout=10) if r.ok]
+    (reply,) = [r for r in mesh.transport.get(keys.live_map(mesh.name, mod), timeout=10) if r.ok]
     lrn = Learner.from_bytes(w.decode(reply.payload, (w.Snapshot,), max_size=None).learner)
     assert lrn.samples == 200
     times = np.array([e["t"] for e in lrn.to_json()["receptors"]])
@@ -230,7 +230,7 @@ def test_flood_of_garbage_and_huge_messages(mesh, freiburg_scans, params_file) -
     stays bounded."""
     from dtem.tools.publish import split_scans
 
-    from dtem import schemas as w
+    from dtem import wire as w
     from dtem.mesh.feeder import Feeder
 
     mod = "laser_left"

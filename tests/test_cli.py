@@ -1,5 +1,6 @@
-"""The first hour of a new user: fast --help, start and exit lines of the node
-and the store, a landmark on the log's clock during a replay."""
+"""The first hour of a new user: a --help that loads no heavy module, start
+and exit lines of the node and the store, a landmark on the log's clock
+during a replay."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from dtem import schemas as w
+from dtem import wire as w
 from dtem.cli import COMMANDS, main
 from dtem.mesh import keys
 
@@ -50,6 +51,7 @@ def _wait_for_line(mesh, p, text: str, timeout: float = 30.0) -> str:  # type: i
     raise AssertionError(f"{text!r} not in {mesh.log_of(p)}")
 
 
+@pytest.mark.slow
 @pytest.mark.mesh
 @pytest.mark.timeout(180)
 def test_node_and_store_print_one_line_at_start_and_at_exit(mesh, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
@@ -75,6 +77,7 @@ def test_node_and_store_print_one_line_at_start_and_at_exit(mesh, tmp_path: Path
     assert f"2 snapshot(s) stored this run, {db}: 1 map(s): dtem/{mesh.name}/maps/laser v2" in log
 
 
+@pytest.mark.slow
 @pytest.mark.mesh
 @pytest.mark.timeout(180)
 def test_a_landmark_takes_the_log_clock_during_a_replay(  # type: ignore[no-untyped-def]

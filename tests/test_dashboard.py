@@ -9,11 +9,11 @@ from dtem.tools.dashboard import Dashboard, recording
 from dtem.tools.landmark import LandmarkClient
 from dtem.tools.publish import split_scans
 
-from dtem import schemas as w
+from dtem import wire as w
 from dtem.mesh import keys
 from dtem.mesh.feeder import Feeder
 
-pytestmark = [pytest.mark.mesh, pytest.mark.timeout(240)]
+pytestmark = [pytest.mark.mesh, pytest.mark.slow, pytest.mark.timeout(240)]
 
 MODS = ["laser_left", "laser_right"]
 

@@ -11,17 +11,18 @@ import networkx as nx
 import pytest
 from dtem.tools.publish import split_scans
 
-from conftest import free_port
-from dtem import schemas as w
+from dtem import wire as w
 from dtem.cli import main
 from dtem.core import Learner
 from dtem.mesh import keys
 from dtem.mesh.feeder import Feeder
 
-pytestmark = [pytest.mark.mesh, pytest.mark.timeout(180)]
+pytestmark = [pytest.mark.mesh, pytest.mark.slow, pytest.mark.timeout(180)]
 
 
-def test_map_ls_get_formats_and_errors(mesh, freiburg_scans, params_file, tmp_path, capsys):
+def test_map_ls_get_formats_and_errors(
+    mesh, freiburg_scans, params_file, tmp_path, capsys, new_port
+):
     mesh.store(tmp_path / "maps.db")
     mesh.node("laser_left", "--params", str(params_file), "--snapshot-every", "0")
     feeder = Feeder(mesh.transport, mesh.name, ["laser_left"], sync=False, rate=None)
@@ -29,7 +30,7 @@ def test_map_ls_get_formats_and_errors(mesh, freiburg_scans, params_file, tmp_pa
     feeder.feed(list(split_scans(freiburg_scans[:80], ["laser_left"])))
     feeder.close()
     # two stored versions: on request, then after 20 more scans
-    sel = keys.map_(mesh.name, "laser_left") + "?snapshot=put"
+    sel = keys.live_map(mesh.name, "laser_left") + "?snapshot=put"
     first = w.decode(mesh.transport.get(sel)[0].payload, (w.Snapshot,), max_size=None)
     feeder = Feeder(mesh.transport, mesh.name, ["laser_left"], sync=False, rate=None)
     feeder.wait_ready(timeout=30)
@@ -38,7 +39,7 @@ def test_map_ls_get_formats_and_errors(mesh, freiburg_scans, params_file, tmp_pa
     second = w.decode(mesh.transport.get(sel)[0].payload, (w.Snapshot,), max_size=None)
     deadline = time.monotonic() + 10
     while time.monotonic() < deadline:  # until the store's writer has both (replies, no sleep)
-        r = mesh.transport.get(keys.maps(mesh.name, "laser_left") + "?versions")
+        r = mesh.transport.get(keys.stored_map(mesh.name, "laser_left") + "?versions")
         if r and len(msgpack.unpackb(r[0].payload)) == 2:
             break
     z = ["--mesh", mesh.name, "--connect", mesh.endpoint]
@@ -77,17 +78,19 @@ def test_map_ls_get_formats_and_errors(mesh, freiburg_scans, params_file, tmp_pa
 
     assert "no map at" in fails("map", "get", *z, "sonar")
     assert "no version 7" in fails("map", "get", *z, "laser_left", "--version", "7")
-    mesh.transport.put(keys.maps(mesh.name, "broken"), b"\x93 not a snapshot")
+    mesh.transport.put(keys.stored_map(mesh.name, "broken"), b"\x93 not a snapshot")
     mesh.transport.put(
-        keys.maps(mesh.name, "damaged"),
+        keys.stored_map(mesh.name, "damaged"),
         w.encode(w.Snapshot(header=second.header, learner=second.learner[:-40])),
     )
     deadline = time.monotonic() + 10
-    while time.monotonic() < deadline and not mesh.transport.get(keys.maps(mesh.name, "damaged")):
+    while time.monotonic() < deadline and not mesh.transport.get(
+        keys.stored_map(mesh.name, "damaged")
+    ):
         pass  # until the store has it (each get is answered by the store's writer)
     assert "not a dtem snapshot" in fails("map", "get", *z, "broken")
     assert "corrupt snapshot" in fails("map", "get", *z, "damaged")
     assert "no node of 'nobody'" in fails("map", "get", *z, "nobody", "--live", "--timeout", "1")
-    nowhere = ["--mesh", mesh.name, "--connect", f"tcp/127.0.0.1:{free_port()}"]
+    nowhere = ["--mesh", mesh.name, "--connect", f"tcp/127.0.0.1:{new_port()}"]
     assert "no storage answers" in fails("map", "get", *nowhere, "laser_left", "--timeout", "1")
     assert "no storage answers" in fails("map", "ls", *nowhere, "--timeout", "1")

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from dtem import schemas as w
+from dtem import wire as w
 from dtem.core import Learner, Params
 from dtem.core.fusion import run_fused
 from dtem.mesh import keys
@@ -79,14 +79,14 @@ def test_queries_restore_and_landmarks(bus):
     assert st.samples == 102 and st.peers == {"b": [nodes["b"].zid]}
     (summary,) = [
         w.decode(r.payload, (w.MapSummary,))
-        for r in tp.get(keys.map_("t", "a") + "?format=summary")
+        for r in tp.get(keys.live_map("t", "a") + "?format=summary")
     ]
     assert summary.stats["receptors"] == nodes["a"].learner.stats()["receptors"]
-    (gml,) = tp.get(keys.map_("t", "a") + "?format=graphml")
+    (gml,) = tp.get(keys.live_map("t", "a") + "?format=graphml")
     assert b"graphml" in gml.payload
-    (js,) = tp.get(keys.map_("t", "a") + "?format=json")
+    (js,) = tp.get(keys.live_map("t", "a") + "?format=json")
     assert isinstance(json.loads(js.payload), dict)
-    (bad,) = tp.get(keys.map_("t", "a") + "?format=nope")
+    (bad,) = tp.get(keys.live_map("t", "a") + "?format=nope")
     assert not bad.ok
     before = nodes["a"].learner.to_bytes()
     for n in nodes.values():
@@ -109,15 +109,17 @@ def test_no_storage_starts_a_new_map():
 def test_final_snapshot_is_confirmed_by_either_storage():
     import msgpack
 
+    from dtem.mesh.node.snapshots import confirms
+
     node = MapperNode(MemoryBus().transport(), NodeConfig(mesh="m", modality="a"))
     snap = node.snapshot()
     created = snap.header.created
     # dtem store answers ?meta with a small map
-    assert node._confirms(msgpack.packb({"key": "k", "version": 3, "created": created}), created)
-    assert not node._confirms(msgpack.packb({"created": created + 1.0}), created)
+    assert confirms(msgpack.packb({"key": "k", "version": 3, "created": created}), created)
+    assert not confirms(msgpack.packb({"created": created + 1.0}), created)
     # zenohd's storage manager ignores ?meta and returns the snapshot itself
-    assert node._confirms(w.encode(snap), created)
-    assert not node._confirms(b"\x00garbage", created)
+    assert confirms(w.encode(snap), created)
+    assert not confirms(b"\x00garbage", created)
 
 
 def test_batched_windowed_feed_equals_the_learner_and_bad_rows_are_rejected():

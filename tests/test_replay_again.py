@@ -16,10 +16,10 @@ from pathlib import Path
 
 import pytest
 
-from dtem import schemas as w
+from dtem import wire as w
 from dtem.mesh import keys
 
-pytestmark = [pytest.mark.mesh, pytest.mark.timeout(300)]
+pytestmark = [pytest.mark.mesh, pytest.mark.slow, pytest.mark.timeout(300)]
 
 DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data"
 ACES = (DATA / "carmen" / "aces-corrected.log.gz").resolve()
@@ -121,18 +121,17 @@ def test_three_passes_into_one_node_are_learned_and_recognised(mesh, aces, tmp_p
     from dtem.tools.publish import log_steps, shifted
 
     from dtem.core import Learner
-    from dtem.core.export import map_json
     from dtem.core.fusion import run_fused
 
     lrn = Learner(modality="laser")
     for o in offsets:
         run_fused({"laser": lrn}, shifted(log_steps(aces, ["laser"], limit=LIMIT), o))
-    replies = [r for r in mesh.transport.get(keys.map_(mesh.name, "laser"), timeout=10) if r.ok]
+    replies = [r for r in mesh.transport.get(keys.live_map(mesh.name, "laser"), timeout=10) if r.ok]
     assert replies
     snap = w.decode(replies[0].payload, (w.Snapshot,), max_size=None)
     assert snap.learner == lrn.to_bytes()
     # and no edge spans a pause
-    assert max(e["delta"] for e in map_json(lrn)["edges"]) < st.max_delay
+    assert max(e["delta"] for e in lrn.to_json()["edges"]) < st.max_delay
 
 
 def test_a_pass_back_in_time_is_rejected_and_said(mesh, aces, tmp_path):

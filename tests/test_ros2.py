@@ -18,7 +18,7 @@ from dtem.tools.logs import load_scans
 from dtem.tools.replay import replay
 from rosbags.typesys import Stores, get_typestore
 
-from dtem import schemas as w
+from dtem import wire as w
 from dtem.mesh import keys
 
 DATA = (Path(__file__).resolve().parents[1] / ".." / "shared" / "data").resolve()
@@ -102,6 +102,7 @@ def _strip_poses(j: dict[str, Any]) -> tuple[dict[str, Any], list[Any]]:
     return j, poses
 
 
+@pytest.mark.slow
 @pytest.mark.mesh
 @pytest.mark.timeout(300)
 def test_a_zenoh_robot_publishing_cdr_scans_builds_the_replay_map(mesh) -> None:  # type: ignore[no-untyped-def]
@@ -203,7 +204,7 @@ def test_a_zenoh_robot_publishing_cdr_scans_builds_the_replay_map(mesh) -> None:
             )
             done = p.samples
 
-        (reply,) = mesh.transport.get(keys.map_(mesh.name, "laser") + "?format=json")
+        (reply,) = mesh.transport.get(keys.live_map(mesh.name, "laser") + "?format=json")
         live, live_poses = _strip_poses(json.loads(reply.payload))
         learners, _ = replay(SEATTLE, modalities=["laser"])
         ref, ref_poses = _strip_poses(learners["laser"].to_json())

@@ -78,7 +78,7 @@ def test_keep_must_be_positive(tmp_path):
 
 
 def _status(tp):
-    from dtem import schemas as w
+    from dtem import wire as w
 
     (payload,) = [p for _, p in _get(tp, "dtem/m/@stores/*/status")]
     return w.decode(payload, (w.StoreStatus,), max_size=None)

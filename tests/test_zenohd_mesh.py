@@ -18,12 +18,10 @@ from pathlib import Path
 
 import pytest
 
-from conftest import FREIBURG
-from dtem import schemas as w
+from dtem import wire as w
 from dtem.core import Learner
 from dtem.mesh import keys
 from zenohd_mesh import (
-    REPO,
     ROUTER_CONFIG,
     Netns,
     Probe,
@@ -37,7 +35,7 @@ from zenohd_mesh import (
     users_file,
 )
 
-pytestmark = [pytest.mark.zenohd, pytest.mark.timeout(300)]
+pytestmark = [pytest.mark.zenohd, pytest.mark.slow, pytest.mark.timeout(300)]
 
 PORT = 7447
 
@@ -52,11 +50,6 @@ def net(tmp_path_factory):
         yield n
     finally:
         n.down()
-
-
-@pytest.fixture
-def replay_log() -> Path:
-    return FREIBURG if FREIBURG.is_file() else REPO / "tools" / "data" / "aces-corrected.log.gz"
 
 
 class Site:
@@ -160,14 +153,14 @@ class Site:
 
     def live_map(self, mod: str, put: bool = False) -> w.Snapshot:
         assert self.probe is not None
-        sel = keys.map_(self.mesh, mod) + ("?snapshot=put" if put else "")
+        sel = keys.live_map(self.mesh, mod) + ("?snapshot=put" if put else "")
         snaps = list(iter_snapshots(self.probe.get(sel)))
         assert snaps, f"no live map of {mod}"
         return snaps[0]
 
     def stored(self, mod: str) -> w.Snapshot | None:
         assert self.probe is not None
-        snaps = list(iter_snapshots(self.probe.get(keys.maps(self.mesh, mod))))
+        snaps = list(iter_snapshots(self.probe.get(keys.stored_map(self.mesh, mod))))
         assert len(snaps) <= 1
         return snaps[0] if snaps else None
 

@@ -32,7 +32,7 @@ FORMATS = ("dtem", "graphml", "json")
 
 
 def _decode_snapshot(payload: bytes, where: str) -> Any:
-    from dtem import schemas as w
+    from dtem import wire as w
     from dtem.core.errors import InputError
 
     try:
@@ -48,7 +48,7 @@ def list_maps(transport: Any, mesh: str, *, timeout: float = 5.0) -> list[dict[s
 
     from dtem.mesh import keys
 
-    sel = keys.maps_all(mesh)
+    sel = keys.stored_maps_all(mesh)
     if not transport.wait_queryable(sel, timeout):
         raise ToolError(
             f"no storage answers {sel} within {timeout:g} s (mesh unreachable, "
@@ -104,7 +104,7 @@ def fetch_snapshot(
     live: bool = False,
     timeout: float = 5.0,
 ) -> tuple[Any, Any]:
-    """``(dtem.schemas.Snapshot, dtem.core.Learner)`` of ``modality``, from the
+    """``(dtem.wire.Snapshot, dtem.core.Learner)`` of ``modality``, from the
     storage or (``live``) the running node; :class:`ToolError` otherwise."""
     from dtem.core import Learner
     from dtem.core.errors import SnapshotError
@@ -114,11 +114,11 @@ def fetch_snapshot(
     if live:
         if version is not None:
             raise ToolError("--version reads the storage; --live has only the current map")
-        key = keys.map_(mesh, modality)
+        key = keys.live_map(mesh, modality)
         selector = key
         who = f"no node of {modality!r} answers {key}"
     else:
-        key = keys.maps(mesh, modality)
+        key = keys.stored_map(mesh, modality)
         selector = key if version is None else f"{key}?version={version}"
         who = f"no storage answers {key}"
     if not transport.wait_queryable(key, timeout):

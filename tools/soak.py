@@ -134,7 +134,7 @@ def _feeder(cfg: dict[str, Any]) -> int:
     import numpy as np
     from dtem.tools.publish import log_steps
 
-    from dtem import schemas as w
+    from dtem import wire as w
     from dtem.mesh import keys
     from dtem.mesh.feeder import Feeder
     from dtem.mesh.session import loopback_options, open_session
@@ -358,7 +358,7 @@ def run_soak(
     """Run the soak (see the module docstring); return its report."""
     from dtem.tools.publish import splitter
 
-    from dtem import schemas as w
+    from dtem import wire as w
     from dtem.core import Params
     from dtem.mesh import keys
     from dtem.mesh.session import loopback_options, open_session

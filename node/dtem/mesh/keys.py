@@ -16,19 +16,22 @@ __all__ = [
     "activity_all",
     "check_name",
     "events",
-    "map_",
-    "maps",
-    "maps_all",
+    "live_map",
     "modality_of",
+    "node_of",
     "node_token",
     "nodes_all",
+    "output_of",
     "prediction",
     "progress",
     "progress_all",
     "samples",
     "status",
+    "store_of",
     "store_status",
     "store_token",
+    "stored_map",
+    "stored_maps_all",
     "stores_all",
     "stores_status_all",
 ]
@@ -79,7 +82,8 @@ def progress_all(m: str) -> str:
     return _k(m, "*", "progress")
 
 
-def map_(m: str, mod: str) -> str:
+def live_map(m: str, mod: str) -> str:
+    """The node's queryable for its map as it is now (``dtem/<m>/<mod>/map``)."""
     return _k(m, mod, "map")
 
 
@@ -87,11 +91,13 @@ def status(m: str, mod: str) -> str:
     return _k(m, mod, "status")
 
 
-def maps(m: str, mod: str) -> str:
+def stored_map(m: str, mod: str) -> str:
+    """Where a node puts its snapshots and a storage keeps them (``dtem/<m>/maps/<mod>``)."""
     return _k(m, "maps", mod)
 
 
-def maps_all(m: str) -> str:
+def stored_maps_all(m: str) -> str:
+    """Every stored map of mesh ``m``."""
     return _k(m, "maps", "**")
 
 
@@ -127,3 +133,30 @@ def modality_of(key: str) -> str | None:
     if len(parts) >= 4:
         return parts[2]
     return None
+
+
+def node_of(key: str) -> tuple[str, str] | None:
+    """``(modality, zid)`` of a node's liveliness token
+    ``dtem/<m>/@nodes/<mod>/<zid>``; None for any other key."""
+    parts = key.split("/")
+    if len(parts) != 5 or parts[0] != "dtem" or parts[2] != "@nodes":
+        return None
+    return parts[3], parts[4]
+
+
+def store_of(key: str) -> str | None:
+    """The zid of a storage's liveliness token ``dtem/<m>/@stores/<zid>``; None
+    for any other key."""
+    parts = key.split("/")
+    if len(parts) != 4 or parts[0] != "dtem" or parts[2] != "@stores":
+        return None
+    return parts[3]
+
+
+def output_of(key: str) -> tuple[str, str] | None:
+    """``(modality, kind)`` of a node's key ``dtem/<m>/<mod>/<kind>`` (``samples``,
+    ``events``, ``activity``, ...); None for a stored map, a token or any other key."""
+    parts = key.split("/")
+    if len(parts) != 4 or parts[0] != "dtem" or parts[2] == "maps" or parts[2].startswith("@"):
+        return None
+    return parts[2], parts[3]

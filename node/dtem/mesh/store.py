@@ -16,7 +16,7 @@ with an older one by selector parameter:
 A put the database cannot take (disk full, or past ``max_bytes``; an I/O
 error) is rolled back whole, logged and counted by reason; the versions
 before it stay as they were and gets keep being answered. The store's status
-(:class:`dtem.schemas.StoreStatus`, counts of puts stored and failed, the last
+(:class:`dtem.wire.StoreStatus`, counts of puts stored and failed, the last
 error) answers on ``dtem/<m>/@stores/<zid>/status`` from Zenoh's thread, so
 it answers even while the writer is behind a burst.
 
@@ -38,7 +38,7 @@ from typing import Any
 import msgpack
 import zenoh
 
-from dtem import schemas as w
+from dtem import wire as w
 from dtem.core.errors import DtemError
 
 from . import keys
@@ -99,7 +99,7 @@ class MapStore:
         self.tp = transport
         self.mesh = mesh
         self.keep = keep
-        self.key_expr = keys.maps_all(mesh) if mesh is not None else "dtem/*/maps/**"
+        self.key_expr = keys.stored_maps_all(mesh) if mesh is not None else "dtem/*/maps/**"
         self.path = Path(db)
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
