@@ -9,10 +9,19 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
+import numpy as np
+
 from .errors import InvalidRemoteError, InvalidSampleError, TimeOrderError
 from .types import Hypothesis, Pose, RemoteHypothesis
 
-__all__ = ["MAX_CLASS", "check_event", "check_pose", "check_remote", "check_time"]
+__all__ = [
+    "MAX_CLASS",
+    "check_event",
+    "check_events",
+    "check_pose",
+    "check_remote",
+    "check_time",
+]
 
 MAX_CLASS = (1 << 24) - 1
 """Largest event class a learner takes (classes index a dense table)."""
@@ -86,6 +95,46 @@ def check_event(
     if not 0.0 <= s <= 1.0:
         raise InvalidSampleError(f"similarity must be in [0, 1], got {s}")
     return tf, k, s, check_pose(pose)
+
+
+def check_events(
+    t: object, cls: object, similarity: object, pose: object, last: float | None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[Pose | None], np.ndarray]:
+    """A batch of events, checked whole: ``t``, ``cls``, ``similarity`` as
+    arrays of shape ``(n,)`` (float64, int64, float64), the poses (None, or
+    one for every event), and ``has`` (int64 ``(n,)``: 1 where a pose is
+    given). An empty batch comes back empty, unchecked beyond its lengths."""
+    ts = np.ascontiguousarray(t, dtype=np.float64).reshape(-1)
+    n = ts.size
+    try:
+        ks_raw = np.asarray(cls)
+        ks = ks_raw.astype(np.int64).reshape(-1)
+        ss = np.ascontiguousarray(similarity, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError) as exc:
+        raise InvalidSampleError(f"events are not numeric: {exc}") from exc
+    if ks.size != n or ss.size != n:
+        raise InvalidSampleError(f"t, cls, similarity differ in length: {n}, {ks.size}, {ss.size}")
+    if n == 0:
+        return ts, ks, ss, [], np.zeros(0, dtype=np.int64)
+    if not np.all(np.isfinite(ts)):
+        raise InvalidSampleError("event times must be finite")
+    prev = ts[0] if last is None else last
+    if ts[0] < prev or np.any(np.diff(ts) < 0):
+        raise TimeOrderError("event times must not go backwards")
+    if not np.array_equal(ks, ks_raw.reshape(-1)) or ks.min() < 0 or ks.max() > MAX_CLASS:
+        raise InvalidSampleError(f"event classes must be integers in [0, {MAX_CLASS}]")
+    if not np.all((ss >= 0.0) & (ss <= 1.0)):
+        raise InvalidSampleError("similarities must be in [0, 1]")
+    if pose is None:
+        poses: list[Pose | None] = [None] * n
+        has = np.zeros(n, dtype=np.int64)
+    else:
+        pa = np.ascontiguousarray(pose, dtype=np.float64)
+        if pa.shape != (n, 3) or not np.all(np.isfinite(pa)):
+            raise InvalidSampleError(f"poses must be finite with shape ({n}, 3)")
+        poses = [(a, b, c) for a, b, c in pa.tolist()]
+        has = np.ones(n, dtype=np.int64)
+    return ts, ks, ss, poses, has
 
 
 def check_remote(

@@ -4,6 +4,9 @@ A pure function of its input stream: no clock, no randomness, no I/O. The
 numba kernels in :mod:`.clustering` and :mod:`.graph` do the work; this class
 validates inputs (raising :mod:`.errors` exceptions before any state changes),
 grows storage, and turns kernel outputs into :class:`~.types.Update` values.
+The input checks are in :mod:`.inputs`, the receptors as places (nearby
+answers, verified revisits, landmark association) in :mod:`.places`, the
+conversion to and from a :class:`~.state.LearnerState` in :mod:`.learner_state`.
 Growth beyond 2**31 receptors or edges (int32 indices; far beyond any
 machine's memory) raises OverflowError instead of wrapping indices around.
 """
@@ -18,12 +21,20 @@ import numpy as np
 
 from . import graph as g
 from .clustering import Clusterer
-from .errors import InvalidRemoteError, InvalidSampleError, ParamsError
-from .inputs import MAX_CLASS, check_event, check_pose, check_remote, check_time
+from .errors import InvalidRemoteError, ParamsError
+from .inputs import check_event, check_events, check_pose, check_remote, check_time
+from .learner_state import clusterer_of, receptor_indexes, state_arrays, window_of
 from .params import Params
+from .places import (
+    cluster_members,
+    cross_inputs,
+    nearby_answers,
+    place_receptors,
+    verified_update,
+)
 from .preprocess import Preprocessor, check_sample
-from .recognition import KeyframeStore, Recognizer
-from .state import LearnerState, RecognitionState
+from .recognition import Recognizer
+from .state import LearnerState
 from .types import Hypothesis, Pose, Prediction, RemoteHypothesis, Update
 from .updates import Batch, new_hypothesis, prediction, predictions
 
@@ -123,47 +134,11 @@ class Learner:
         rec = self._recognizer
         assert rec is not None
         wave = [(h.id, h.activity) for h in u.hypotheses]
-        cluster = self._cluster_members(y, u.cls, rec.p.cluster_members)
+        cluster = cluster_members(
+            self._g, self._clusterer, self.params.nearby_radii, y, u.cls, rec.p.cluster_members
+        )
         found = rec.step(u.t, ranges, wave, cluster, u.created)
-        sensors = {h.id: h.sensors for h in u.hypotheses}
-        st, at, rpose = self._g, self._local_at, self._rec_pose
-        hyps = []
-        for c in found[: self._m_pub]:
-            i = at[c.receptor]
-            hyps.append(
-                Hypothesis(
-                    c.receptor,
-                    int(st.ri[g.RI_SEQ, i]),
-                    c.activity,
-                    rpose[i],
-                    sensors.get(c.receptor, 1),
-                    c.confidence,
-                    c.verified,
-                    c.offset,
-                )
-            )
-        v = u.values()
-        return Update.of((*v[:4], tuple(hyps), *v[5:]))
-
-    def _cluster_members(self, y: np.ndarray, k: int, want: int) -> list[int]:
-        """Local ids of up to ``want`` receptors of class ``k`` and then of the
-        nearest other classes with receptors, newest first within a class."""
-        if want <= 0:
-            return []
-        st, p = self._g, self.params
-        counts = st.cls_tab[g.CT_COUNT]
-        radius = self._clusterer.p.radius
-        near, _ = self._clusterer.nearest(y, k, p.nearby_radii * radius, counts, want)
-        out: list[int] = []
-        for c in [k, *near.tolist()]:
-            if c >= counts.shape[0]:
-                continue
-            start = int(st.cls_tab[g.CT_START, c])
-            for j in range(start + int(counts[c]) - 1, start - 1, -1):
-                out.append(int(st.ri[g.RI_ID, st.members[j]]))
-                if len(out) == want:
-                    return out
-        return out
+        return verified_update(u, found, self._g, self._local_at, self._rec_pose, self._m_pub)
 
     def feed_event(self, t: float, cls: int, similarity: float, pose: Pose | None = None) -> Update:
         """Feed one pre-computed event (a cluster transition)."""
@@ -188,7 +163,7 @@ class Learner:
             st.grow(max_cls=k)
         row, frow = out_i.tolist(), out_f.tolist()
         if y is not None and row[g.OI_NHYP] == 0 and self._nearby_on:
-            self._nearby(y, k, t, out_i, out_f)
+            nearby_answers(st, self._clusterer, self.params, y, k, t, out_i, out_f)
             row, frow = out_i.tolist(), out_f.tolist()
         rpose = self._rec_pose
         created = row[g.OI_CREATED]
@@ -221,61 +196,15 @@ class Learner:
             )
         )
 
-    def _nearby(
-        self, y: np.ndarray, k: int, t: float, out_i: np.ndarray, out_f: np.ndarray
-    ) -> None:
-        """Nearby answers for an event that left no hypothesis (docs/algorithm.md)."""
-        p, st = self.params, self._g
-        radius = self._clusterer.p.radius
-        near_k, near_d = self._clusterer.nearest(
-            y, k, p.nearby_radii * radius, st.cls_tab[g.CT_COUNT], p.nearby_clusters
-        )
-        if near_k.size:
-            g.nearby_kernel(
-                st.rf, st.ri, st.ef, st.ei, st.cls_tab, st.members, st.pf, st.pi, t,
-                near_k, near_d, radius, p.nearby_damping, out_i, out_f,
-            )  # fmt: skip
-
     def feed_events(
         self, t: object, cls: object, similarity: object, pose: object = None
     ) -> list[Update]:
         """Feed many events at once: ``t``, ``cls``, ``similarity`` of shape ``(n,)``,
         ``pose`` None or ``(n, 3)``. One kernel call for the batch (plus one per
         storage doubling). The whole batch is validated before any is fed."""
-        ts = np.ascontiguousarray(t, dtype=np.float64).reshape(-1)
-        n = ts.size
-        try:
-            ks_raw = np.asarray(cls)
-            ks = ks_raw.astype(np.int64).reshape(-1)
-            ss = np.ascontiguousarray(similarity, dtype=np.float64).reshape(-1)
-        except (TypeError, ValueError) as exc:
-            raise InvalidSampleError(f"events are not numeric: {exc}") from exc
-        if ks.size != n or ss.size != n:
-            raise InvalidSampleError(
-                f"t, cls, similarity differ in length: {n}, {ks.size}, {ss.size}"
-            )
-        if n == 0:
+        ts, ks, ss, poses, has = check_events(t, cls, similarity, pose, self.last_time)
+        if ts.size == 0:
             return []
-        if not np.all(np.isfinite(ts)):
-            raise InvalidSampleError("event times must be finite")
-        prev = ts[0] if self.last_time is None else self.last_time
-        if ts[0] < prev or np.any(np.diff(ts) < 0):
-            from .errors import TimeOrderError
-
-            raise TimeOrderError("event times must not go backwards")
-        if not np.array_equal(ks, ks_raw.reshape(-1)) or ks.min() < 0 or ks.max() > MAX_CLASS:
-            raise InvalidSampleError(f"event classes must be integers in [0, {MAX_CLASS}]")
-        if not np.all((ss >= 0.0) & (ss <= 1.0)):
-            raise InvalidSampleError("similarities must be in [0, 1]")
-        if pose is None:
-            poses: list[Pose | None] = [None] * n
-            has = np.zeros(n, dtype=np.int64)
-        else:
-            pa = np.ascontiguousarray(pose, dtype=np.float64)
-            if pa.shape != (n, 3) or not np.all(np.isfinite(pa)):
-                raise InvalidSampleError(f"poses must be finite with shape ({n}, 3)")
-            poses = [(a, b, c) for a, b, c in pa.tolist()]
-            has = np.ones(n, dtype=np.int64)
         self.last_time = float(ts[-1])
         return self._run(ts, ks, ss, poses, has)
 
@@ -367,17 +296,7 @@ class Learner:
         st = self._g
         if not 0 <= receptor < int(st.gs[g.G_NLOCAL]):
             raise InvalidRemoteError(f"no local receptor {receptor}")
-        index = self._local_at[receptor]
-        mods = self.remote_modalities
-        out: list[tuple[str, int, float]] = []
-        e = int(st.ri[g.RI_FIRST_IN, index])
-        while e >= 0:
-            src = int(st.ei[g.EI_SRC, e])
-            mod = int(st.ri[g.RI_MOD, src])
-            if mod >= 0:
-                out.append((mods[mod], int(st.ri[g.RI_ID, src]), float(st.ef[g.EF_OMEGA, e])))
-            e = int(st.ei[g.EI_NEXT_IN, e])
-        return sorted(out, key=lambda c: -c[2])
+        return cross_inputs(st, self._local_at[receptor], self.remote_modalities)
 
     def seq_of(self, receptor: int) -> int:
         """The sequence id of local receptor ``receptor``."""
@@ -392,17 +311,7 @@ class Learner:
         ``receptor`` itself where creation times are unknown (a modality
         without keyframes, or receptors older than them)."""
         rec = self._recognizer
-        born = None if rec is None else rec.born
-        if born is None or not 0 <= receptor < born.size or np.isnan(born[receptor]):
-            return [receptor]
-        t0 = float(born[receptor])
-        near: list[tuple[float, int]] = []
-        for step in (-1, 1):  # ids are in creation order: walk out both ways
-            r = receptor + step
-            while 0 <= r < born.size and abs(float(born[r]) - t0) <= within:
-                near.append((abs(float(born[r]) - t0), r))
-                r += step
-        return [receptor, *(r for _, r in sorted(near))]
+        return place_receptors(None if rec is None else rec.born, receptor, within)
 
     def reserve(self, events: int) -> None:
         """Make room for ``events`` more events, so that storage does not grow
@@ -470,42 +379,18 @@ class Learner:
         """The learner as plain arrays and scalars (:mod:`.state`), in the
         snapshot's layout. It shares memory with the learner: read it before
         the next input."""
-        st = self._g
-        nrec, hwm = st.n_receptors, int(st.gs[g.G_HWM])
-        rf, ri = st.receptor_fields(nrec)
-        ef, ei = st.edge_fields(hwm)
-        arrays: dict[str, np.ndarray] = {
-            "rf": np.vstack((rf, self._pose_rows())),
-            "ri": ri,
-            "ef": ef,
-            "ei": ei,
-            "gs": st.gs,
-            "gf": st.gf,
-        }
-        for name, a in self._clusterer.arrays().items():
-            arrays["clu_" + name] = a
-        window = self._pre.state()
-        arrays["pre_window"] = np.array(window) if window else np.zeros((0, 0))
-        rec, recognition = self._recognizer, None
-        if rec is not None:
-            kf = rec.keyframes
-            recognition = RecognitionState(
-                None if kf is None else kf.arrays(),
-                None if kf is None else kf.beams,
-                rec.born,
-                list(rec.track),
-            )
+        rec = self._recognizer
         return LearnerState(
             modality=self.modality,
             params=self.params,
-            arrays=arrays,
+            arrays=state_arrays(self._g, self._rec_pose, self._clusterer, self._pre),
             remote_index=dict(self._remote_index),
             sample_dim=self.sample_dim,
             clusterer_dim=self._clusterer.dim,
             last_time=self.last_time,
             samples=self.samples,
             counts=self.stats(),
-            recognition=recognition,
+            recognition=None if rec is None else rec.state(),
         )
 
     @classmethod
@@ -517,51 +402,16 @@ class Learner:
         lrn = cls(state.params, modality=state.modality)
         arrays = state.arrays
         lrn._g.restore(arrays, members_counted=state.members_counted)
-        clu = {k[4:]: v for k, v in arrays.items() if k.startswith("clu_")}
-        lrn._clusterer = Clusterer.from_arrays(
-            state.params.modality(state.modality).clustering, state.clusterer_dim, clu
-        )
-        window = arrays["pre_window"]
-        lrn._pre.restore(list(window) if window.size else [])
+        lrn._clusterer = clusterer_of(state)
+        lrn._pre.restore(window_of(state))
         lrn._remote_index = dict(state.remote_index)
         lrn.sample_dim = state.sample_dim
         lrn.last_time = state.last_time
         lrn.samples = state.samples
         rec, saved = lrn._recognizer, state.recognition
         if rec is not None and saved is not None:  # else an older map, or no verifying
-            rec.born, rec.track = saved.born.copy(), list(saved.track)
-            if saved.keyframes is not None and saved.beams is not None:
-                rec.keyframes = KeyframeStore.from_arrays(
-                    saved.beams, rec.p.max_keyframes, saved.keyframes
-                )
-        lrn._index(arrays["rf"][len(g.SNAPSHOT_RF) :])
-        return lrn
-
-    def _index(self, poses: np.ndarray) -> None:
-        """The Python-side indexes (mirrors, creation poses) from the arrays."""
-        st = self._g
-        n = st.n_receptors
-        mod, ids = st.ri[g.RI_MOD, :n], st.ri[g.RI_ID, :n]
-        mirrors = np.flatnonzero(mod >= 0)
-        self._mirror_of = dict(
-            zip(
-                zip(mod[mirrors].tolist(), ids[mirrors].tolist(), strict=True),
-                mirrors.tolist(),
-                strict=True,
-            )
+            rec.restore(saved)
+        lrn._mirror_of, lrn._local_at, lrn._rec_pose = receptor_indexes(
+            lrn._g, arrays["rf"][len(g.SNAPSHOT_RF) :]
         )
-        self._local_at = np.flatnonzero(mod < 0).tolist()  # ids are dense, in order
-        rec_pose: list[Pose | None] = [None] * n
-        with_pose = np.flatnonzero((st.ri[g.RI_HASPOSE, :n] == 1) & (mod < 0))
-        for i, p in zip(with_pose.tolist(), poses[:, with_pose].T.tolist(), strict=True):
-            rec_pose[i] = (p[0], p[1], p[2])
-        self._rec_pose = rec_pose
-
-    def _pose_rows(self) -> np.ndarray:
-        """Creation poses as the snapshot's three receptor rows (0 where none)."""
-        st, n = self._g, self._g.n_receptors
-        rows = np.zeros((n, 3))
-        with_pose = np.flatnonzero(st.ri[g.RI_HASPOSE, :n] == 1).tolist()
-        if with_pose:
-            rows[with_pose] = [self._rec_pose[i] for i in with_pose]
-        return rows.T
+        return lrn

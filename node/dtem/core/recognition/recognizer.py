@@ -30,6 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..params import RecognitionParams
+from ..state import RecognitionState
 from .keyframes import KeyframeStore, descriptor
 from .matcher import (
     Match,
@@ -159,6 +160,26 @@ class Recognizer:
         query = prepare_query(thin_points(points, p.spacing), self.settings)
         m = match_prepared(query, self._target(self.track[0], row), self.quick)
         return evidence(m, p.place_radius, p.place_heading) >= p.confirm
+
+    # snapshot support
+    def state(self) -> RecognitionState:
+        """What a snapshot keeps (keyframes, creation times, the places
+        followed); it shares memory with the recognizer."""
+        kf = self.keyframes
+        return RecognitionState(
+            None if kf is None else kf.arrays(),
+            None if kf is None else kf.beams,
+            self.born,
+            list(self.track),
+        )
+
+    def restore(self, saved: RecognitionState) -> None:
+        """A fresh recognizer takes ``saved`` (copied, not shared)."""
+        self.born, self.track = saved.born.copy(), list(saved.track)
+        if saved.keyframes is not None and saved.beams is not None:
+            self.keyframes = KeyframeStore.from_arrays(
+                saved.beams, self.p.max_keyframes, saved.keyframes
+            )
 
     def candidates(
         self, t: float, desc: NDArray[np.float32], wave: Sequence[int], cluster: Sequence[int]
