@@ -9,7 +9,7 @@ import time
 
 import msgpack
 import pytest
-from dtem.tools import fuzz
+from dtem.tools.dev import fuzz
 
 from dtem import wire as w
 from dtem.core import Learner, Params, RemoteHypothesis

@@ -1,8 +1,8 @@
 """Property-based fuzzing of every decoder at the edge, a bounded number of
-examples each (``tools/fuzz.py`` runs the same properties for minutes, in
+examples each (``tools/dev/fuzz.py`` runs the same properties for minutes, in
 child processes with numba's bounds checking on). The property: a typed dtem
 error or a correct result, and a refused input leaves the map unchanged;
-see ``dtem.tools.fuzz``. Crashes the fuzzer found are kept below as cases."""
+see ``dtem.tools.dev.fuzz``. Crashes the fuzzer found are kept below as cases."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ import zlib
 import msgpack
 import numpy as np
 import pytest
-from dtem.tools import fuzz
+from dtem.tools.dev import fuzz
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 

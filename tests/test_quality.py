@@ -35,8 +35,8 @@ def _replay_scored(
     log: Path, params: Params, *, baselines: bool = True
 ) -> tuple[Any, list[Any], dict[str, Any]]:
     """The learner, its updates, and the scores of dtem and the baselines on
-    every scan, as docs/results.md gets them (tools/results.py)."""
-    from dtem.tools.results import run_log
+    every scan, as docs/results.md gets them (tools/dev/results.py)."""
+    from dtem.tools.dev.results import run_log
 
     r = run_log(log, params, baselines=baselines)
     return r["learner"], r["updates"], {s.name: s for s in r["scores"]}
@@ -61,7 +61,7 @@ def test_defaults_beat_the_baselines(log: Path) -> None:
 
 def _unverified(**changes: Any) -> Params:
     """Params with verification off: the map's own answers."""
-    from dtem.tools.results import unverified
+    from dtem.tools.dev.results import unverified
 
     return unverified(Params(**changes))  # type: ignore[no-any-return]
 

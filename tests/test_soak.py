@@ -1,4 +1,4 @@
-"""The soak, short (issue 15): ``tools/soak.py`` for one minute, store, two
+"""The soak, short (issue 15): ``tools/dev/soak.py`` for one minute, store, two
 nodes and the feeder as real processes over loopback Zenoh, looping
 freiburg-079. At a rate the nodes keep up with on a shared CI machine, not a
 sample may be lost and no process's memory may keep growing after the
@@ -27,7 +27,7 @@ MAX_SLOPE = 20.0
 
 def test_soak_for_a_minute_loses_nothing_and_memory_stays_flat(freiburg, tmp_path) -> None:
     run = subprocess.run(
-        [sys.executable, "-m", "dtem.tools.soak", "--log", str(freiburg), "--minutes", "1",
+        [sys.executable, "-m", "dtem.tools.dev.soak", "--log", str(freiburg), "--minutes", "1",
          "--rate", str(RATE), "--batch", "20", "--warmup", "30", "--every", "5",
          "--snapshot-every", "10", "--keep", str(tmp_path)],
         capture_output=True, text=True, timeout=540,

@@ -27,7 +27,7 @@ __all__ = [
 
 
 class _Frozen(BaseModel):
-    # inf or NaN in a parameter (sigma_0 = inf, found by tools/fuzz.py) makes
+    # inf or NaN in a parameter (sigma_0 = inf, found by tools/dev/fuzz.py) makes
     # a learner whose floats are inf or NaN from its first edge on
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 

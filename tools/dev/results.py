@@ -1,6 +1,6 @@
 """Replay and evaluate every shared log; write the results table and PR plots.
 
-``python tools/results.py --out docs`` runs, for each log of
+``python tools/dev/results.py --out docs`` runs, for each log of
 ``../shared/data`` (freiburg-079, intel, aces, seattle, the sonar file):
 ``dtem replay`` in process with the default parameters, then ``dtem eval``'s
 scoring (every scan a query, dtem and the three baselines), and once more
@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 DATA = ROOT.parent / "shared" / "data"
 LOGS = {
     "freiburg-079": DATA / "carmen" / "freiburg-079-corrected.log.gz",

@@ -1,6 +1,6 @@
 """Leave-one-log-out choice of the recognition parameters (developer script).
 
-    python tools/tune_recognition.py [--grid inlier=0.1,0.15 confirm=20,40,80]
+    python tools/dev/tune_recognition.py [--grid inlier=0.1,0.15 confirm=20,40,80]
 
 For every setting of the grid (the ``laser`` modality's
 :class:`~dtem.core.params.RecognitionParams`, the rest at their defaults)
@@ -22,7 +22,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 CARMEN = ROOT / ".." / "shared" / "data" / "carmen"
 LOGS = ("freiburg-079", "intel", "aces", "seattle")
 

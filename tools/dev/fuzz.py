@@ -1,6 +1,6 @@
 """Property-based fuzzing of every decoder at dtem's edge (a developer tool).
 
-    python tools/fuzz.py --minutes N [--decoder NAME ...]
+    python tools/dev/fuzz.py --minutes N [--decoder NAME ...]
 
 Each decoder takes bytes (or text) from outside the process: wire messages on
 every key a node reads or answers, the numba and reference learners'
@@ -713,7 +713,7 @@ def _wait(
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python tools/fuzz.py", description=__doc__.split("\n")[0])
+    p = argparse.ArgumentParser(prog="python tools/dev/fuzz.py", description=__doc__.split("\n")[0])
     p.add_argument("--minutes", type=float, default=1.0, help="time per decoder (default 1)")
     p.add_argument(
         "--decoder",

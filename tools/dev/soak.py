@@ -1,6 +1,6 @@
 """A soak of the mesh: store, two nodes and a feeder as real processes (a developer tool).
 
-    python tools/soak.py [--minutes 10] [--rate 10000] [--log LOG] [--modalities A,B]
+    python tools/dev/soak.py [--minutes 10] [--rate 10000] [--log LOG] [--modalities A,B]
 
 Starts ``dtem store`` and one ``dtem node`` per modality as processes of
 their own, and a feeder process, all over Zenoh on loopback (multicast
@@ -67,7 +67,7 @@ from typing import Any
 __all__ = ["main", "run_soak", "slope_mb_per_min"]
 
 DEFAULT_LOG = (
-    Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "carmen"
+    Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "carmen"
     / "freiburg-079-corrected.log.gz"
 )  # fmt: skip
 CLK_TCK = os.sysconf("SC_CLK_TCK")
@@ -423,7 +423,7 @@ def run_soak(
             "rate": rate, "batch": batch, "seconds": minutes * 60.0, "drain": drain,
         }  # fmt: skip
         feeder = procs.spawn(
-            "feeder", "dtem.tools.soak", ["--feeder", json.dumps(feeder_cfg)], stdout_pipe=True
+            "feeder", "dtem.tools.dev.soak", ["--feeder", json.dumps(feeder_cfg)], stdout_pipe=True
         )
         lines: queue.SimpleQueue[dict[str, Any] | None] = queue.SimpleQueue()
 
@@ -596,7 +596,7 @@ def _interrupt(*_: object) -> None:
 def main(argv: list[str] | None = None) -> int:
     doc = __doc__ or ""
     p = argparse.ArgumentParser(
-        prog="python tools/soak.py",
+        prog="python tools/dev/soak.py",
         description=doc.split("\n\n", 1)[1] if "\n\n" in doc else doc,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )

@@ -1,7 +1,7 @@
 """Developer script: a screenshot of a dashboard recording, made by Rerun's
 headless viewer (bound to 127.0.0.1), at the recording's last time.
 
-    python -m dtem.tools.dashboard_shot dtem-demo.rrd docs/img/dashboard.png
+    python -m dtem.tools.dev.dashboard_shot dtem-demo.rrd docs/img/dashboard.png
 
 Needs a GPU or a software renderer: on a machine without GPU, Mesa's Vulkan
 driver (Debian: ``apt-get install mesa-vulkan-drivers``) with
