@@ -9,8 +9,8 @@ state, so there are no locks around it; the one count the callbacks keep
 This module holds the node's life and its loop; the concerns it calls are
 apart: :mod:`.config` (flags, the learner protocol), :mod:`.sync` (lock-step
 fusion as pure functions), :mod:`.landmarks`, :mod:`.outputs` (what it
-publishes), :mod:`.snapshots` (put, restore, confirm) and
-:mod:`.queryables` (map and status queries).
+publishes), :mod:`.reports` (its status and progress), :mod:`.snapshots`
+(put, restore, confirm) and :mod:`.queryables` (map and status queries).
 
 Inputs (``dtem/<m>/<mod>/samples``): samples, pre-computed events, landmarks.
 Landmarks (ALGORITHM §6): a landmark input's label is mapped to a class
@@ -46,7 +46,7 @@ from dtem.core.types import Prediction, RemoteHypothesis, Update
 
 from .. import keys
 from ..transport import Closeable, Incoming, IncomingQuery, Publisher, Transport
-from . import landmarks, outputs, queryables, snapshots, sync
+from . import landmarks, outputs, queryables, reports, snapshots, sync
 from .config import LearnerLike, NodeConfig
 
 __all__ = ["MapperNode"]
@@ -507,23 +507,14 @@ class MapperNode:
         pub = self._pubs.get("progress")
         if pub is None:
             return
-        pub.put(
-            w.encode(
-                w.Progress(
-                    modality=self.cfg.modality,
-                    zid=self.zid,
-                    samples=self.samples,
-                    seq=self._seq,
-                    t=self.last_t,
-                    lists=self.lists_out,
-                    rejected=sum(self.rejected.values()),
-                    queued=len(self._pending),
-                    peers=sorted(self.peers),
-                    storage=self._pubs["maps"].matching,
-                    final=final,
-                )
-            )
+        progress = reports.progress(
+            self,
+            seq=self._seq,
+            queued=len(self._pending),
+            storage=self._pubs["maps"].matching,
+            final=final,
         )
+        pub.put(w.encode(progress))
 
     def _timers(self) -> None:
         now = time.monotonic()
@@ -575,43 +566,14 @@ class MapperNode:
         log.warning("final snapshot of %s not confirmed by a storage", self._key_maps)
 
     def status(self) -> w.Status:
-        rate_s = rate_e = 0.0
-        if len(self._rate) >= 2:
-            (t0, s0, e0), (t1, s1, e1) = self._rate[0], self._rate[-1]
-            if t1 > t0:
-                rate_s, rate_e = (s1 - s0) / (t1 - t0), (e1 - e0) / (t1 - t0)
-        rejected = dict(self.rejected)
-        last = self.last_list
-        if self._dropped:
-            rejected["overload"] = self._dropped
-        return w.Status(
-            mesh=self.cfg.mesh,
-            modality=self.cfg.modality,
-            zid=self.zid,
-            clock=self.cfg.clock,
+        """What the status queryable answers (:func:`.reports.status`)."""
+        return reports.status(
+            self,
+            rate=self._rate,
+            dropped=self._dropped,
             uptime=time.monotonic() - self._start_mono,
-            samples=self.samples,
-            events=self.events,
-            lists_out=self.lists_out,
-            lists_in=self.lists_in,
-            predictions=self.predictions,
-            sample_rate=rate_s,
-            event_rate=rate_e,
-            rejected=rejected,
-            peers={m: sorted(z) for m, z in sorted(self.peers.items())},
-            peers_seen=sorted(self.peers_seen),
-            last_event_t=self.last_event_t,
-            last_sample_t=self.last_t,
             snapshot_age=None if self._snap_mono is None else time.monotonic() - self._snap_mono,
-            snapshots=self.snapshots,
-            restored=self.restored,
             queued=len(self._pending),
-            stats=dict(self.learner.stats()),
-            t=None if last is None else last.t,
-            continuity=None if last is None else last.continuity,
-            top=[] if last is None else list(last.hypotheses),
-            labels=dict(self.labels),
-            max_delay=float(self.learner.params.max_delay),
         )
 
     def _on_map(self, q: IncomingQuery) -> None:
