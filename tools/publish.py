@@ -158,6 +158,10 @@ REASONS: dict[str, tuple[str, str]] = {
         "the node's input queue was full",
         "feed slower (--rate) or lock-step (drop --no-sync)",
     ),
+    "lost_in_transit": (
+        "samples never arrived (gaps in their seq: a Zenoh transport closed with them in flight)",
+        "feed slower (--rate) or lock-step (drop --no-sync); see the nodes' logs for closed links",
+    ),
     "sync_timeout": (
         "lock-step lists of the other nodes did not arrive in time",
         "check every fed modality has a running node, or raise the node's --sync-timeout",

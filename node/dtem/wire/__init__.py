@@ -28,7 +28,7 @@ Errors raised here::
 
 from __future__ import annotations
 
-from .codec import SampleRow, decode, decode_input, encode, pack, plain_sample
+from .codec import SampleRow, decode, decode_input, encode, pack, peek_seq, plain_sample
 from .errors import (
     DecodeError,
     InvalidLabelError,
@@ -98,6 +98,7 @@ __all__ = [
     "encode",
     "json_schemas",
     "pack",
+    "peek_seq",
     "plain_sample",
     "write_json_schemas",
 ]

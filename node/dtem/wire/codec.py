@@ -25,7 +25,15 @@ from .errors import (
 )
 from .messages import MAX_PAYLOAD, MESSAGE_TYPES, SCHEMA_VERSION, Message, Sample
 
-__all__ = ["SampleRow", "decode", "decode_input", "encode", "pack", "plain_sample"]
+__all__ = [
+    "SampleRow",
+    "decode",
+    "decode_input",
+    "encode",
+    "pack",
+    "peek_seq",
+    "plain_sample",
+]
 
 M = TypeVar("M", bound=Message)
 
@@ -172,3 +180,31 @@ def decode_input(
         if row is not None:
             return row
     return _validate(cls, raw)  # type: ignore[return-value]
+
+
+def peek_seq(
+    payload: bytes | bytearray | memoryview, max_size: int | None = MAX_PAYLOAD
+) -> tuple[int, int] | None:
+    """``(seq, rows)`` of a ``sample`` (one row) or ``samples`` message that
+    carries a sequence number, without validating it: what a node's input
+    callback counts arrivals and gaps by. None for anything else (no ``seq``,
+    another type, too large, not msgpack): :func:`decode_input` judges those.
+    A ``samples`` message's rows are the length of its ``t`` array."""
+    if max_size is not None and len(payload) > max_size:
+        return None
+    try:
+        raw = msgpack.unpackb(payload, raw=False, strict_map_key=True)
+    except Exception:  # msgpack raises several unrelated types
+        return None
+    if type(raw) is not dict:
+        return None
+    seq, kind = raw.get("seq"), raw.get("type")
+    if type(seq) is not int or seq < 0:
+        return None
+    if kind == "sample":
+        return seq, 1
+    t = raw.get("t")
+    shape = t.get("shape") if kind == "samples" and type(t) is dict else None
+    if type(shape) is list and len(shape) == 1 and type(shape[0]) is int and shape[0] > 0:
+        return seq, shape[0]
+    return None

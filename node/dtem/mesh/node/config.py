@@ -66,7 +66,7 @@ class NodeConfig:
     max_payload: int = w.MAX_PAYLOAD
     max_queued: int = 200_000
     """Input messages (a ``Samples`` batch is one) queued beyond this are dropped
-    (reason ``overload``)."""
+    (reason ``overload``, counted in samples: a dropped batch counts its rows)."""
     progress_every: int = 512
     """Publish progress at least every this many processed inputs under load."""
     landmark_reach: float = 20.0

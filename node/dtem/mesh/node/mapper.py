@@ -3,8 +3,9 @@
 Threads: transport callbacks only enqueue into one queue (or count a drop);
 one learner thread owns the learner and every counter, and does all
 decoding, learning, publishing and replying. Nothing else touches that
-state, so there are no locks around it; the one count the callbacks keep
-(inputs dropped under overload) has its own lock.
+state, so there are no locks around it; the counts the input callback keeps
+(samples dropped under overload, samples lost in transit: :mod:`.intake`)
+have their own lock.
 
 This module holds the node's life and its loop; the concerns it calls are
 apart: :mod:`.config` (flags, the learner protocol), :mod:`.sync` (lock-step
@@ -48,6 +49,7 @@ from .. import keys
 from ..transport import Closeable, Incoming, IncomingQuery, Publisher, Transport
 from . import landmarks, outputs, queryables, snapshots, sync
 from .config import LearnerLike, NodeConfig
+from .intake import Intake
 
 __all__ = ["MapperNode"]
 
@@ -99,11 +101,8 @@ class MapperNode:
         self._key_maps = keys.stored_map(m, mod)
         self._thread: threading.Thread | None = None
         self._stopped = threading.Event()
-        # counted by the transport's callbacks, which may run on several of its
-        # threads at once: `+=` on an attribute is a read, an add and a write,
-        # not atomic even under the GIL, so a lock (taken only when dropping)
-        self._dropped = 0
-        self._dropped_lock = threading.Lock()
+        # counted by the input callback, on the transport's threads
+        self._intake = Intake(config.max_payload)
         # ---- state owned by the learner thread
         self.learner: LearnerLike = self._factory(params, mod)
         self.restored = False
@@ -155,11 +154,12 @@ class MapperNode:
         enq = self._q.put
         limit = self.cfg.max_queued
 
+        intake = self._intake
+
         def on_input(s: Incoming) -> None:
-            if self._q.qsize() >= limit:
-                with self._dropped_lock:
-                    self._dropped += 1
-            else:
+            full = self._q.qsize() >= limit
+            intake.arrived(s.payload, dropped=full)
+            if not full:
                 enq((_Kind.INPUT, s))
 
         own_activity = keys.activity(m, mod)
@@ -516,7 +516,7 @@ class MapperNode:
                     seq=self._seq,
                     t=self.last_t,
                     lists=self.lists_out,
-                    rejected=sum(self.rejected.values()),
+                    rejected=sum(self.rejected.values()) + sum(self._intake.counts().values()),
                     queued=len(self._pending),
                     peers=sorted(self.peers),
                     storage=self._pubs["maps"].matching,
@@ -580,10 +580,8 @@ class MapperNode:
             (t0, s0, e0), (t1, s1, e1) = self._rate[0], self._rate[-1]
             if t1 > t0:
                 rate_s, rate_e = (s1 - s0) / (t1 - t0), (e1 - e0) / (t1 - t0)
-        rejected = dict(self.rejected)
+        rejected = dict(self.rejected) | self._intake.counts()
         last = self.last_list
-        if self._dropped:
-            rejected["overload"] = self._dropped
         return w.Status(
             mesh=self.cfg.mesh,
             modality=self.cfg.modality,

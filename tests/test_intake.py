@@ -1,0 +1,107 @@
+"""Every sample sent to a node is learned or counted with a reason (issue 15).
+
+The 10-minute soak at 10 000 samples/s (docs/reliability.md) found samples
+neither learned nor counted: ``overload`` counted messages, not samples, and
+samples lost on the way never showed. Here a node is flooded over real Zenoh
+sessions on loopback until it drops, with gaps in the feeder's sequence
+numbers standing for messages lost in transit.
+"""
+
+from __future__ import annotations
+
+import threading
+import uuid
+from collections.abc import Callable
+
+import numpy as np
+import pytest
+
+from dtem import wire as w
+from dtem.core import Params
+from dtem.mesh import keys
+from dtem.mesh.node import MapperNode, NodeConfig
+from dtem.mesh.node.intake import Intake
+from dtem.mesh.session import loopback_options, open_session
+from dtem.mesh.transport import Incoming, ZenohTransport
+
+P = Params.model_validate(
+    {"default_modality": {"preprocess": {"kind": "quantiles", "bins": 18, "max_range": 10}}}
+)
+
+
+def _batch(seq: int, rows: int, rng: np.random.Generator) -> bytes:
+    t = np.arange(seq, seq + rows, dtype=np.float64) * 0.01
+    x = rng.uniform(0.5, 9.0, size=(rows, 45)).astype(np.float32)
+    return w.encode(w.Samples(t=t, x=x, seq=seq))
+
+
+def test_peek_seq_reads_seq_and_rows_of_sample_messages_only() -> None:
+    rng = np.random.default_rng(0)
+    assert w.peek_seq(_batch(700, 50, rng)) == (700, 50)
+    one = w.encode(w.Sample(t=1.0, x=np.ones(4, np.float32), seq=9))
+    assert w.peek_seq(one) == (9, 1)
+    assert w.peek_seq(w.encode(w.Sample(t=1.0, x=np.ones(4, np.float32)))) is None  # no seq
+    assert w.peek_seq(b"\xc1 not msgpack") is None
+    assert w.peek_seq(one, max_size=10) is None  # too large: not even unpacked
+
+
+def test_intake_counts_gaps_and_drops_in_samples_and_a_new_stream_is_no_loss() -> None:
+    rng = np.random.default_rng(0)
+    i = Intake(None)
+    i.arrived(_batch(0, 50, rng), dropped=False)
+    i.arrived(_batch(50, 50, rng), dropped=True)  # queue full: its 50 rows
+    i.arrived(_batch(150, 50, rng), dropped=False)  # 100..149 never came
+    i.arrived(_batch(0, 10, rng), dropped=False)  # seq back: a restarted feeder
+    i.arrived(_batch(10, 10, rng), dropped=False)
+    i.arrived(b"garbage", dropped=True)  # no seq: one input
+    assert i.counts() == {"overload": 51, "lost_in_transit": 50}
+
+
+@pytest.mark.mesh
+@pytest.mark.slow
+def test_a_flood_is_learned_or_counted_sample_for_sample(new_port: Callable[[], int]) -> None:
+    """sent == learned + overload + lost_in_transit, each exactly."""
+    mesh, mod = f"t{uuid.uuid4().hex[:8]}", "a"
+    port = new_port()
+    feed = ZenohTransport(open_session(loopback_options(port, listen=True)))
+    node_tp = ZenohTransport(open_session(loopback_options(port)))
+    cfg = NodeConfig(mesh=mesh, modality=mod, restore=False, snapshot_every=None, max_queued=8)
+    node = MapperNode(node_tp, cfg, params=P)
+    up = threading.Event()
+
+    def on_progress(s: Incoming) -> None:
+        up.set()
+
+    sub = feed.subscribe(keys.progress(mesh, mod), on_progress)
+    node.start()
+    try:
+        pub = feed.publisher(keys.samples(mesh, mod))
+        assert up.wait(30), "the node published no progress"
+        rng = np.random.default_rng(1)
+        rows, batches = 50, 300
+        gaps = {40, 41, 200}  # batches never sent: lost on the way, as far as the node knows
+        seq = 0
+        for b in range(batches):
+            if b not in gaps:
+                pub.put(_batch(seq, rows, rng))
+            seq += rows
+        pub.put(_batch(seq, 1, rng))  # the last: shows a loss just before it
+        sent = seq + 1
+        # a node answers status from its learner thread after what was queued
+        # before the query, so this one counts every batch above
+        replies = [r for r in feed.get(keys.status(mesh, mod), timeout=30) if r.ok]
+        assert replies, "no status"
+        st = w.decode(replies[0].payload, (w.Status,), max_size=None)
+        pub.close()
+    finally:
+        sub.close()
+        node.stop()
+        node_tp.close()
+        feed.close()
+    lost, over = st.rejected.get("lost_in_transit", 0), st.rejected.get("overload", 0)
+    figures = f"sent {sent}, learned {st.samples}, rejected {st.rejected}"
+    assert lost == len(gaps) * rows, figures
+    assert over > 0, f"the flood did not overload the node: {figures}"
+    assert over % rows in (0, 1), figures  # whole batches (and perhaps the last sample)
+    assert set(st.rejected) <= {"lost_in_transit", "overload"}, figures
+    assert st.samples + over + lost == sent, figures
