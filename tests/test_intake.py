@@ -9,7 +9,9 @@ numbers standing for messages lost in transit.
 
 from __future__ import annotations
 
+import itertools
 import threading
+import time
 import uuid
 from collections.abc import Callable
 
@@ -105,3 +107,71 @@ def test_a_flood_is_learned_or_counted_sample_for_sample(new_port: Callable[[], 
     assert over % rows in (0, 1), figures  # whole batches (and perhaps the last sample)
     assert set(st.rejected) <= {"lost_in_transit", "overload"}, figures
     assert st.samples + over + lost == sent, figures
+
+
+@pytest.mark.mesh
+@pytest.mark.slow
+def test_a_subscriber_that_stops_reading_stalls_neither_the_node_nor_its_links(
+    new_port: Callable[[], int],
+) -> None:
+    """A consumer of the node's lists (a dashboard) whose Zenoh thread stops for
+    12 s. With ``BLOCK`` outputs the node's learner thread waited 5 s in a put
+    (``block.wait_before_close``) and Zenoh then closed the transport to the
+    consumer (measured: a 5.01 s gap in the node's progress); had the consumer
+    been the feeder, the samples in flight on it were lost with it."""
+    mesh, mod = f"t{uuid.uuid4().hex[:8]}", "a"
+    port = new_port()
+    feed = ZenohTransport(open_session(loopback_options(port, listen=True)))
+    node_tp = ZenohTransport(open_session(loopback_options(port)))
+    dash = ZenohTransport(open_session(loopback_options(port)))
+    node = MapperNode(
+        node_tp, NodeConfig(mesh=mesh, modality=mod, restore=False, snapshot_every=None), params=P
+    )
+    stalled, release = threading.Event(), threading.Event()
+    beats: list[float] = []
+    beat = threading.Event()
+
+    def on_list(s: Incoming) -> None:
+        if not stalled.is_set():  # the first list stops the consumer
+            stalled.set()
+            release.wait(12.0)  # Zenoh's thread for this link stops reading
+
+    def on_progress(s: Incoming) -> None:
+        beats.append(time.monotonic())
+        beat.set()
+
+    subs = [
+        dash.subscribe(keys.activity(mesh, mod), on_list),
+        feed.subscribe(keys.progress(mesh, mod), on_progress),
+    ]
+    node.start()
+    try:
+        pub = feed.publisher(keys.samples(mesh, mod))
+        assert beat.wait(30), "the node published no progress"
+        rng = np.random.default_rng(2)
+        protos = rng.uniform(0.5, 9.0, size=(40, 45)).astype(np.float32)
+        seq, rows = 0, 50
+        t_end = time.monotonic() + 14.0  # past the stall and a 5 s blocked put
+        while time.monotonic() < t_end:
+            t = np.arange(seq, seq + rows, dtype=np.float64) * 0.01
+            idx = (np.arange(seq, seq + rows) // 3) % len(protos)
+            x = protos[idx] + rng.normal(0.0, 0.05, (rows, 45)).astype(np.float32)
+            pub.put(w.encode(w.Samples(t=t, x=x, seq=seq)))
+            seq += rows
+            release.wait(0.005)  # a sensor's pace, 10 000 samples/s
+        release.set()
+        replies = [r for r in feed.get(keys.status(mesh, mod), timeout=30) if r.ok]
+        st = w.decode(replies[0].payload, (w.Status,), max_size=None)
+        pub.close()
+    finally:
+        release.set()
+        for h in subs:
+            h.close()
+        node.stop()
+        for tp in (dash, node_tp, feed):
+            tp.close()
+    gap = max(b - a for a, b in itertools.pairwise(beats))
+    figures = f"sent {seq}, learned {st.samples}, rejected {st.rejected}, longest gap {gap:.2f} s"
+    assert stalled.is_set()
+    assert gap < 3.0, figures
+    assert st.samples + sum(st.rejected.values()) == seq, figures

@@ -75,8 +75,12 @@ class Transport(Protocol):
 
     @property
     def zid(self) -> str: ...
-    def publisher(self, key: str, *, express: bool = False) -> Publisher:
-        """``express``: send at once instead of batching (latency over throughput)."""
+    def publisher(self, key: str, *, express: bool = False, droppable: bool = False) -> Publisher:
+        """``express``: send at once instead of batching (latency over throughput).
+        ``droppable``: when a subscriber stops reading, drop what it cannot take
+        (Zenoh ``CongestionControl.DROP``) instead of blocking the caller and,
+        after ``block.wait_before_close`` (5 s), closing the whole transport to
+        that peer with everything in flight both ways (``BLOCK``, the default)."""
         ...
 
     def put(self, key: str, payload: bytes) -> None: ...
@@ -168,11 +172,10 @@ class ZenohTransport:
     def zid(self) -> str:
         return self._zid
 
-    def publisher(self, key: str, *, express: bool = False) -> Publisher:
+    def publisher(self, key: str, *, express: bool = False, droppable: bool = False) -> Publisher:
+        cc = zenoh.CongestionControl.DROP if droppable else zenoh.CongestionControl.BLOCK
         return _ZPublisher(
-            self.session.declare_publisher(
-                key, congestion_control=zenoh.CongestionControl.BLOCK, express=express
-            )
+            self.session.declare_publisher(key, congestion_control=cc, express=express)
         )
 
     def put(self, key: str, payload: bytes) -> None:
@@ -352,7 +355,7 @@ class MemoryTransport:
     def zid(self) -> str:
         return self._zid
 
-    def publisher(self, key: str, *, express: bool = False) -> Publisher:
+    def publisher(self, key: str, *, express: bool = False, droppable: bool = False) -> Publisher:
         return _MemPublisher(self._bus, key)
 
     def put(self, key: str, payload: bytes) -> None:

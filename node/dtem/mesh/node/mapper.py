@@ -149,8 +149,14 @@ class MapperNode:
             ("progress", keys.progress(m, mod)),
             ("maps", self._key_maps),
         ):
-            # activity lists are what other nodes wait for: never held for batching
-            self._pubs[name] = self.tp.publisher(key, express=name in ("activity", "progress"))
+            # activity lists are what other nodes wait for: never held for batching.
+            # Only the snapshot must get through: a subscriber that stops reading
+            # the live outputs loses some, rather than block this thread and then
+            # have Zenoh close the transport to it with the samples in flight on
+            # it (docs/reliability.md, "Samples lost in transit")
+            self._pubs[name] = self.tp.publisher(
+                key, express=name in ("activity", "progress"), droppable=name != "maps"
+            )
         enq = self._q.put
         limit = self.cfg.max_queued
 
