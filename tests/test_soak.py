@@ -48,6 +48,7 @@ def test_soak_for_a_minute_loses_nothing_and_memory_stays_flat(freiburg, tmp_pat
     for m, node in out["nodes"].items():
         assert node["sent"] == 60 * RATE, figures
         assert node["lost"] == 0 and node["rejected"] == {}, figures
+        assert node["unaccounted"] == 0, figures
         assert node["snapshots"] >= 1, figures
         assert out["latency_per_minute"][m], figures  # its lists came back, matched
     assert out["store"]["puts"] >= 2 and out["store"]["failed"] == {}, figures

@@ -18,8 +18,10 @@ It prints one JSON document on stdout (progress on stderr):
   after ``--warmup``, which is at least the first pass of the log), CPU
   seconds used;
 - per node: samples sent and learned, lost (sent - learned), inputs rejected
-  by reason (bad messages counted), snapshots written, the map's size over
-  time (a looped log should stop adding places after its first pass);
+  by reason (bad messages counted; ``overload`` and ``lost_in_transit`` in
+  samples), unaccounted (lost but counted under no reason: the target is 0),
+  snapshots written, the map's size over time (a looped log should stop
+  adding places after its first pass);
 - the store's status (puts stored, puts failed by reason);
 - per modality and minute: p50 / p99 / max latency from a sample's due time
   to the activity list its event caused (the feeder subscribes to the nodes'
@@ -185,12 +187,16 @@ def _feeder(cfg: dict[str, Any]) -> int:
         for m in mods
     ]
     progress: dict[str, int] = {}
+    accounted: dict[str, int] = {}  # samples learned or counted as rejected or lost
 
     def on_progress(s: Incoming) -> None:
         try:
             p = msgpack.unpackb(s.payload)
-            if p.get("modality") in pubs and p.get("seq") is not None:
-                progress[p["modality"]] = max(progress.get(p["modality"], -1), int(p["seq"]))
+            m = p.get("modality")
+            if m in pubs and p.get("seq") is not None:
+                progress[m] = max(progress.get(m, -1), int(p["seq"]))
+            if m in pubs:
+                accounted[m] = max(accounted.get(m, 0), int(p["samples"]) + int(p["rejected"]))
         except Exception:  # a bad message is no progress
             pass
 
@@ -255,9 +261,14 @@ def _feeder(cfg: dict[str, Any]) -> int:
         if pause > 0:
             time.sleep(min(pause, 0.002))
     elapsed = time.monotonic() - t0
-    # the nodes' queues: wait until each has processed the last sample sent
+    # the nodes' queues: wait until each has processed the last sample sent, or
+    # has learned or counted as many as were sent (the last batch may be dropped)
     deadline = time.monotonic() + float(cfg.get("drain", 120))
-    while time.monotonic() < deadline and not all(progress.get(m, -1) >= total - 1 for m in mods):
+
+    def drained() -> bool:
+        return all(progress.get(m, -1) >= total - 1 or accounted.get(m, 0) >= total for m in mods)
+
+    while time.monotonic() < deadline and not drained():
         take_lists(t0)
         time.sleep(0.05)
     drain_s = time.monotonic() - t0 - elapsed
@@ -277,7 +288,7 @@ def _feeder(cfg: dict[str, Any]) -> int:
         "seconds": round(elapsed, 3),
         "rate_achieved": round(total / elapsed, 1),
         "behind_max_s": round(behind, 3),
-        "drained": all(progress.get(m, -1) >= total - 1 for m in mods),
+        "drained": drained(),
         "drain_s": round(drain_s, 3),
         "latency": {m: {str(i): v for i, v in sorted(done[m].items())} for m in mods},
         "lists_unmatched": unmatched,
@@ -545,6 +556,8 @@ def run_soak(
             "sent": sent,
             "learned": None if st is None else st.samples,
             "lost": None if st is None else sent - st.samples,
+            # lost and not counted by the node under any reason: the target is 0
+            "unaccounted": None if st is None else sent - st.samples - sum(st.rejected.values()),
             "rejected": None if st is None else st.rejected,
             "bad_messages": None if st is None else sum(st.rejected.values()),
             "snapshots": None if st is None else st.snapshots,
