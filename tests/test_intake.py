@@ -114,11 +114,11 @@ def test_a_flood_is_learned_or_counted_sample_for_sample(new_port: Callable[[], 
 def test_a_subscriber_that_stops_reading_stalls_neither_the_node_nor_its_links(
     new_port: Callable[[], int],
 ) -> None:
-    """A consumer of the node's lists (a dashboard) whose Zenoh thread stops for
-    12 s. With ``BLOCK`` outputs the node's learner thread waited 5 s in a put
-    (``block.wait_before_close``) and Zenoh then closed the transport to the
-    consumer (measured: a 5.01 s gap in the node's progress); had the consumer
-    been the feeder, the samples in flight on it were lost with it."""
+    """A watcher of the node's events (a dashboard) whose Zenoh thread stops
+    for 20 s. With ``BLOCK`` events the node's learner thread waited 5 s in a
+    put (``block.wait_before_close``) and Zenoh then closed the transport to
+    the watcher (measured: a 5.02 s gap in the node's progress); had the
+    watcher been the feeder, the samples in flight on it were lost with it."""
     mesh, mod = f"t{uuid.uuid4().hex[:8]}", "a"
     port = new_port()
     feed = ZenohTransport(open_session(loopback_options(port, listen=True)))
@@ -131,17 +131,17 @@ def test_a_subscriber_that_stops_reading_stalls_neither_the_node_nor_its_links(
     beats: list[float] = []
     beat = threading.Event()
 
-    def on_list(s: Incoming) -> None:
-        if not stalled.is_set():  # the first list stops the consumer
+    def on_event(s: Incoming) -> None:
+        if not stalled.is_set():  # the first event stops the watcher
             stalled.set()
-            release.wait(12.0)  # Zenoh's thread for this link stops reading
+            release.wait(20.0)  # Zenoh's thread for this link stops reading
 
     def on_progress(s: Incoming) -> None:
         beats.append(time.monotonic())
         beat.set()
 
     subs = [
-        dash.subscribe(keys.activity(mesh, mod), on_list),
+        dash.subscribe(keys.events(mesh, mod), on_event),
         feed.subscribe(keys.progress(mesh, mod), on_progress),
     ]
     node.start()
@@ -151,7 +151,7 @@ def test_a_subscriber_that_stops_reading_stalls_neither_the_node_nor_its_links(
         rng = np.random.default_rng(2)
         protos = rng.uniform(0.5, 9.0, size=(40, 45)).astype(np.float32)
         seq, rows = 0, 50
-        t_end = time.monotonic() + 14.0  # past the stall and a 5 s blocked put
+        t_end = time.monotonic() + 22.0  # past the stall and a 5 s blocked put
         while time.monotonic() < t_end:
             t = np.arange(seq, seq + rows, dtype=np.float64) * 0.01
             idx = (np.arange(seq, seq + rows) // 3) % len(protos)

@@ -149,13 +149,17 @@ class MapperNode:
             ("progress", keys.progress(m, mod)),
             ("maps", self._key_maps),
         ):
-            # activity lists are what other nodes wait for: never held for batching.
-            # Only the snapshot must get through: a subscriber that stops reading
-            # the live outputs loses some, rather than block this thread and then
-            # have Zenoh close the transport to it with the samples in flight on
-            # it (docs/reliability.md, "Samples lost in transit")
+            # activity lists are what other nodes wait for: never held for batching,
+            # never dropped (a peer fuses them; dropped, 4-5 % went missing at
+            # 10 000 samples/s). What only watchers read is droppable: one that
+            # stops reading then loses some, rather than block this thread and
+            # have Zenoh close the transport to it, with the samples in flight
+            # on it if it is the feeder (docs/reliability.md, "Samples lost in
+            # transit"). Snapshots must get through.
             self._pubs[name] = self.tp.publisher(
-                key, express=name in ("activity", "progress"), droppable=name != "maps"
+                key,
+                express=name in ("activity", "progress"),
+                droppable=name in ("events", "prediction", "progress"),
             )
         enq = self._q.put
         limit = self.cfg.max_queued
