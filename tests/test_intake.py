@@ -15,8 +15,11 @@ import time
 import uuid
 from collections.abc import Callable
 
+import msgpack
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from dtem import wire as w
 from dtem.core import Params
@@ -175,3 +178,36 @@ def test_a_subscriber_that_stops_reading_stalls_neither_the_node_nor_its_links(
     assert stalled.is_set()
     assert gap < 3.0, figures
     assert st.samples + sum(st.rejected.values()) == seq, figures
+
+
+_VALUES = st.one_of(
+    st.none(),
+    st.integers(-(2**63), 2**64 - 1),
+    st.floats(),
+    st.sampled_from(["sample", "samples", "event"]),
+    st.binary(max_size=16),
+    st.lists(st.integers(-5, 2**40) | st.floats() | st.text(max_size=2), max_size=3),
+)
+_FIELDS = st.sampled_from(["v", "type", "seq", "t", "x", "shape", "dtype", "data"])
+_MAPS = st.recursive(
+    st.dictionaries(_FIELDS, _VALUES, max_size=6),
+    lambda inner: st.dictionaries(_FIELDS, _VALUES | inner, max_size=6),
+    max_leaves=12,
+)
+
+
+@pytest.mark.fuzz
+@given(st.binary(max_size=512) | _MAPS.map(lambda d: bytes(msgpack.packb(d))))
+@settings(max_examples=400, deadline=None, database=None)
+def test_peek_seq_never_raises_and_gives_a_sane_pair_or_none(payload: bytes) -> None:
+    got = w.peek_seq(payload)  # on a Zenoh thread for every input: it must not raise
+    assert got is None or (got[0] >= 0 and got[1] >= 1)
+
+
+@pytest.mark.fuzz
+@given(st.integers(0, 2**40), st.integers(1, 64))
+@settings(max_examples=50, deadline=None, database=None)
+def test_peek_seq_agrees_with_the_decoder(seq: int, rows: int) -> None:
+    payload = _batch(seq, rows, np.random.default_rng(seq % 1000))
+    msg = w.decode(payload, (w.Samples,))
+    assert w.peek_seq(payload) == (msg.seq, len(msg.t))
