@@ -3,8 +3,9 @@
 Threads: transport callbacks only enqueue into one queue (or count a drop);
 one learner thread owns the learner and every counter, and does all
 decoding, learning, publishing and replying. Nothing else touches that
-state, so there are no locks around it; the one count the callbacks keep
-(inputs dropped under overload) has its own lock.
+state, so there are no locks around it; the counts the input callback keeps
+(samples dropped under overload, samples lost in transit: :mod:`.intake`)
+have their own lock.
 
 This module holds the node's life and its loop; the concerns it calls are
 apart: :mod:`.config` (flags, the learner protocol), :mod:`.sync` (lock-step
@@ -48,6 +49,7 @@ from .. import keys
 from ..transport import Closeable, Incoming, IncomingQuery, Publisher, Transport
 from . import landmarks, outputs, queryables, reports, snapshots, sync
 from .config import LearnerLike, NodeConfig
+from .intake import Intake
 
 __all__ = ["MapperNode"]
 
@@ -99,11 +101,8 @@ class MapperNode:
         self._key_maps = keys.stored_map(m, mod)
         self._thread: threading.Thread | None = None
         self._stopped = threading.Event()
-        # counted by the transport's callbacks, which may run on several of its
-        # threads at once: `+=` on an attribute is a read, an add and a write,
-        # not atomic even under the GIL, so a lock (taken only when dropping)
-        self._dropped = 0
-        self._dropped_lock = threading.Lock()
+        # counted by the input callback, on the transport's threads
+        self._intake = Intake(config.max_payload)
         # ---- state owned by the learner thread
         self.learner: LearnerLike = self._factory(params, mod)
         self.restored = False
@@ -150,16 +149,27 @@ class MapperNode:
             ("progress", keys.progress(m, mod)),
             ("maps", self._key_maps),
         ):
-            # activity lists are what other nodes wait for: never held for batching
-            self._pubs[name] = self.tp.publisher(key, express=name in ("activity", "progress"))
+            # activity lists are what other nodes wait for: never held for batching,
+            # never dropped (a peer fuses them; dropped, 4-5 % went missing at
+            # 10 000 samples/s). What only watchers read is droppable: one that
+            # stops reading then loses some, rather than block this thread and
+            # have Zenoh close the transport to it, with the samples in flight
+            # on it if it is the feeder (docs/reliability.md, "Samples lost in
+            # transit"). Snapshots must get through.
+            self._pubs[name] = self.tp.publisher(
+                key,
+                express=name in ("activity", "progress"),
+                droppable=name in ("events", "prediction", "progress"),
+            )
         enq = self._q.put
         limit = self.cfg.max_queued
 
+        intake = self._intake
+
         def on_input(s: Incoming) -> None:
-            if self._q.qsize() >= limit:
-                with self._dropped_lock:
-                    self._dropped += 1
-            else:
+            full = self._q.qsize() >= limit
+            intake.arrived(s.payload, dropped=full)
+            if not full:
                 enq((_Kind.INPUT, s))
 
         own_activity = keys.activity(m, mod)
@@ -510,6 +520,7 @@ class MapperNode:
         progress = reports.progress(
             self,
             seq=self._seq,
+            intake=self._intake.counts(),
             queued=len(self._pending),
             storage=self._pubs["maps"].matching,
             final=final,
@@ -570,7 +581,7 @@ class MapperNode:
         return reports.status(
             self,
             rate=self._rate,
-            dropped=self._dropped,
+            intake=self._intake.counts(),
             uptime=time.monotonic() - self._start_mono,
             snapshot_age=None if self._snap_mono is None else time.monotonic() - self._snap_mono,
             queued=len(self._pending),

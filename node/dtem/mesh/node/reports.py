@@ -36,19 +36,18 @@ def status(
     node: MapperNode,
     *,
     rate: Sequence[tuple[float, int, int]],
-    dropped: int,
+    intake: dict[str, int],
     uptime: float,
     snapshot_age: float | None,
     queued: int,
 ) -> w.Status:
     """``node``'s status: its counters, rates (:func:`rates` of ``rate``), the
-    inputs ``dropped`` under overload counted as ``rejected["overload"]``, and
-    its last activity list."""
+    samples the input callback dropped or saw lost on the way (``intake``:
+    ``overload``, ``lost_in_transit``) among ``rejected``, and its last
+    activity list."""
     rate_s, rate_e = rates(rate)
-    rejected = dict(node.rejected)
+    rejected = dict(node.rejected) | intake
     last = node.last_list
-    if dropped:
-        rejected["overload"] = dropped
     return w.Status(
         mesh=node.cfg.mesh,
         modality=node.cfg.modality,
@@ -81,10 +80,17 @@ def status(
 
 
 def progress(
-    node: MapperNode, *, seq: int | None, queued: int, storage: bool, final: bool
+    node: MapperNode,
+    *,
+    seq: int | None,
+    intake: dict[str, int],
+    queued: int,
+    storage: bool,
+    final: bool,
 ) -> w.Progress:
     """``node``'s progress: inputs taken (``seq``, the highest lock-step
-    number done), lists out, rejections, the ``queued`` inputs, its peers,
+    number done), lists out, rejections (the ``intake``'s among them), the
+    ``queued`` inputs, its peers,
     whether a ``storage`` matches its maps key, and whether it is ``final``."""
     return w.Progress(
         modality=node.cfg.modality,
@@ -93,7 +99,7 @@ def progress(
         seq=seq,
         t=node.last_t,
         lists=node.lists_out,
-        rejected=sum(node.rejected.values()),
+        rejected=sum(node.rejected.values()) + sum(intake.values()),
         queued=queued,
         peers=sorted(node.peers),
         storage=storage,
