@@ -70,12 +70,17 @@ def live_nodes(transport: Any, mesh: str, timeout: float) -> dict[str, set[str]]
 
     A session that has just opened learns the mesh's declarations a moment later:
     this waits (up to ``timeout``) for the first token, then asks for all of them.
+    The tokens the watch delivered count too: under zenohd, the query's replies
+    were seen to go missing now and then (tests/test_zenohd_mesh.py, about one
+    run in two on a loaded machine) although the same tokens had just arrived.
     """
     from dtem.mesh import keys
 
     seen = threading.Event()
+    alive_keys: dict[str, bool] = {}  # set from Zenoh's thread, read after the get
 
-    def on_token(_key: str, alive: bool) -> None:
+    def on_token(key: str, alive: bool) -> None:
+        alive_keys[key] = alive
         if alive:
             seen.set()
 
@@ -83,13 +88,17 @@ def live_nodes(transport: Any, mesh: str, timeout: float) -> dict[str, set[str]]
     try:
         if not seen.wait(timeout):
             return {}
+        session: Any = transport.session
+        found = [
+            str(r.ok.key_expr)
+            for r in session.liveliness().get(keys.nodes_all(mesh), timeout=timeout)
+            if r.ok is not None
+        ]
     finally:
         handle.close()
-    session: Any = transport.session
     out: dict[str, set[str]] = {}
-    for r in session.liveliness().get(keys.nodes_all(mesh), timeout=timeout):
-        if r.ok is not None:
-            node = keys.node_of(str(r.ok.key_expr))
-            if node is not None:
-                out.setdefault(node[0], set()).add(node[1])
+    for key in [*found, *(k for k, alive in list(alive_keys.items()) if alive)]:
+        node = keys.node_of(key)
+        if node is not None:
+            out.setdefault(node[0], set()).add(node[1])
     return out
