@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import threading
+import time
 from typing import Any
 
 from dtem.core.errors import DtemError
@@ -65,24 +66,30 @@ def wait_subscriber(session: Any, key: str, timeout: float) -> Any:
     return pub
 
 
+SETTLE = 0.3
+"""Seconds without a new token after which :func:`live_nodes` takes the mesh
+as known: a peer's declarations can come a moment after another's."""
+
+
 def live_nodes(transport: Any, mesh: str, timeout: float) -> dict[str, set[str]]:
     """Modality -> Zenoh ids of the live nodes of ``mesh`` (their liveliness tokens).
 
     A session that has just opened learns the mesh's declarations a moment later:
-    this waits (up to ``timeout``) for the first token, then asks for all of them.
-    The tokens the watch delivered count too: under zenohd, the query's replies
-    were seen to go missing now and then (tests/test_zenohd_mesh.py, about one
-    run in two on a loaded machine) although the same tokens had just arrived.
+    this waits (up to ``timeout``) for the first token, asks for all of them,
+    and keeps watching until no new one has come for :data:`SETTLE` seconds.
+    The watch's tokens count as well as the query's replies: either was seen to
+    come back without some live node (under zenohd, and in a mesh of peers,
+    where which peers a new session reaches first varies).
     """
     from dtem.mesh import keys
 
-    seen = threading.Event()
-    alive_keys: dict[str, bool] = {}  # set from Zenoh's thread, read after the get
+    seen, changed = threading.Event(), threading.Event()
+    alive_keys: dict[str, bool] = {}  # set from Zenoh's thread, read after
 
     def on_token(key: str, alive: bool) -> None:
         alive_keys[key] = alive
-        if alive:
-            seen.set()
+        seen.set()
+        changed.set()
 
     handle = transport.watch(keys.nodes_all(mesh), on_token)
     try:
@@ -94,6 +101,11 @@ def live_nodes(transport: Any, mesh: str, timeout: float) -> dict[str, set[str]]
             for r in session.liveliness().get(keys.nodes_all(mesh), timeout=timeout)
             if r.ok is not None
         ]
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            changed.clear()
+            if not changed.wait(SETTLE):
+                break
     finally:
         handle.close()
     out: dict[str, set[str]] = {}
