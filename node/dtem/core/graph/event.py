@@ -330,8 +330,12 @@ def _event(
     if a0 >= 0:
         _adaptation(rf, ri, ef, ei, gs, pf, s, a0)
     _continuity(rf, ri, rl, ef, ei, gs, gf, pf, a0, o0)
+    # only a confident event that recognised A0 reads the veto: walk A0's
+    # inputs for it then, not on every event
     vetoed = (
         a0 >= 0
+        and s > pf[P_AHIGH]
+        and rf[RF_ALPHA, a0] >= pf[P_AHIGH]
         and pf[P_AGREE] > 0.0
         and gs[G_NMODS] > 0
         and _contradicted(rf, ri, ef, ei, gs, pf, pi, a0)
