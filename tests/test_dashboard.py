@@ -67,6 +67,13 @@ def test_dashboard_records_a_live_mesh(mesh, freiburg_scans, params_file, tmp_pa
         (r,) = [r for r in mesh.transport.get(keys.status(mesh.name, m)) if r.ok]
         status[m] = w.decode(r.payload, (w.Status,), max_size=None)
     assert dash.wait_for(lambda d: all(d.mods[m].lists == status[m].lists_out for m in MODS), 10)
+    # its counts come from its own status polls: one after the last event
+    assert dash.wait_for(
+        lambda d: all(
+            d.mods[m].counts.get("receptors") == status[m].stats["receptors"] for m in MODS
+        ),
+        10,
+    )
     dash.stop()
     rec.disconnect()
 

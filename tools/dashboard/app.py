@@ -33,6 +33,7 @@ class _ModState:
     positions: dict[int, tuple[float, float]] = field(default_factory=dict)
     names: dict[int, str] = field(default_factory=dict)  # receptor -> landmark label
     records: list[dict[str, Any]] = field(default_factory=list)
+    counts: dict[str, int] = field(default_factory=dict)  # the last status polled
 
 
 class Dashboard:
@@ -344,6 +345,7 @@ class Dashboard:
                 self.rec.set_time("t", duration=st.last_sample_t)
             for name in ("receptors", "edges", "cross_edges"):
                 if name in st.stats:
+                    self.mods[mod].counts[name] = int(st.stats[name])
                     self.rec.log(f"{mod}/counts/{name}", rr.Scalars([float(st.stats[name])]))
 
     def _poll_graph(self, mod: str) -> None:
