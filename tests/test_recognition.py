@@ -12,6 +12,8 @@ import pytest
 from dtem.core import CorruptSnapshotError, Learner, Params
 from dtem.core.params import RecognitionParams
 from dtem.core.recognition import Recognizer, match_scans, scan_points, thin_points
+from dtem.core.recognition import Match
+from dtem.core.recognition.free_space import conflicts, horizon, seen_through
 from dtem.core.recognition.keyframes import KeyframeStore, descriptor
 from dtem.core.recognition.recognizer import confidence, evidence
 
@@ -88,6 +90,43 @@ def test_matcher_edge_cases() -> None:
     assert scan_points(np.array([1.0, 30.0, 0.0, 2.0]), -1.0, 1.0, 30.0).shape == (2, 2)
 
 
+def test_horizon_is_what_each_beam_saw_free() -> None:
+    r = np.array([5.0, 5.0, 1.0, 5.0, 5.0, 81.0, 81.0, 81.0, 0.0, 5.0, 5.0])
+    h = horizon(r, 30.0)
+    assert h[0] == 5.0 and h[-1] == 5.0  # the ends keep their own range
+    assert h[1] == h[2] == h[3] == 1.0  # a beam beside a near one: not seen through
+    assert h[6] == 30.0  # no return: free up to max_range
+    assert h[7] == h[8] == h[9] == 0.0  # an invalid reading claims nothing
+
+
+def test_structure_in_the_other_scans_free_space_is_counted() -> None:
+    h = horizon(raycast((0.0, 0.0, 0.0)), 30.0)  # the room seen from its origin
+    pts = np.array([[2.0, 0.0], [7.99, 0.0], [9.0, 0.0], [-1.0, 0.5], [2.0, 2.0]])
+    # free: 2 m ahead (the wall is at 8 m) and 2 m ahead 2 m left; on or behind the
+    # wall, or behind the laser: not counted
+    assert seen_through(pts, h, -math.pi / 2, math.pi / 2, 0.0, 0.0, 0.0, 0.2) == 2
+    # seen from 1 m further forward, turned left by 90°, the first point is now
+    # 1 m behind the laser's right side: out of its field of view
+    assert seen_through(pts[:1], h, -math.pi / 2, math.pi / 2, 3.0, 0.0, math.pi / 2, 0.2) == 0
+
+
+def test_a_wrong_alignment_conflicts_and_a_right_one_does_not() -> None:
+    from dtem.core.recognition import match_scans as match
+
+    a, b = raycast((0.0, 0.0, 0.0)), raycast((1.0, 0.5, 0.2))
+    pa, pb = thin_points(points(a), 0.1), thin_points(points(b), 0.1)
+    ha, hb = horizon(a, 30.0), horizon(b, 30.0)
+    geometry = (-math.pi / 2, math.pi / 2, 0.2)
+    right = match(pb, points(a))
+    assert conflicts(pb, hb, pa, ha, (right.dx, right.dy, right.dtheta), *geometry) <= 2
+    # the same scans laid 1.5 m aside: each holds walls where the other saw free
+    wrong = conflicts(pb, hb, pa, ha, (right.dx, right.dy - 1.5, right.dtheta), *geometry)
+    assert wrong > 0.3 * min(len(pa), len(pb))
+    m = Match(80, 100, 90, 0.5, 0.2, 0.1)
+    assert evidence(m, 3.0, math.pi / 4, 30) == 50
+    assert evidence(m, 3.0, math.pi / 4, 200) == 0  # never below nothing
+
+
 def test_thinning_keeps_about_one_point_per_spacing() -> None:
     line = np.stack([np.linspace(0.0, 10.0, 1001), np.zeros(1001)], axis=1)
     kept = thin_points(line, 0.1)
@@ -104,8 +143,6 @@ def test_descriptor_is_a_distribution_a_rotation_does_not_change() -> None:
 
 
 def test_evidence_quarters_a_match_outside_the_place_and_confidence_orders() -> None:
-    from dtem.core.recognition import Match
-
     near = Match(80, 100, 90, 0.5, 0.2, 0.1)
     far = Match(80, 100, 90, 3.5, 0.0, 0.1)
     turned = Match(80, 100, 90, 0.0, 0.0, 0.9)

@@ -261,14 +261,18 @@ class ScanVerifier:
     def best(self, i: int, candidates: np.ndarray) -> tuple[float, int]:
         """``(confidence, scan)`` of the candidate that verifies best (first on ties)."""
         from dtem.core.recognition import match_scans, thin_points
-        from dtem.core.recognition.recognizer import confidence, evidence
+        from dtem.core.recognition.free_space import horizon
+        from dtem.core.recognition.recognizer import confidence, scored
 
         p = self.p
         query = thin_points(self.points(i), p.spacing)
+        seen = horizon(self.scans[i].ranges, p.max_range)
         best_e, best_j = -1, int(candidates[0])
         for j in candidates.tolist():
-            m = match_scans(query, self.points(j), self.settings)
-            e = evidence(m, p.place_radius, p.place_heading)
+            target = self.points(j)
+            m = match_scans(query, target, self.settings)
+            thinned = thin_points(target, p.spacing)
+            e = scored(m, query, seen, thinned, horizon(self.scans[j].ranges, p.max_range), p)
             if e > best_e:
                 best_e, best_j = e, j
         return confidence(best_e, 0.0, p.confirm), best_j

@@ -75,7 +75,9 @@ class RecognitionParams(_Frozen):
     over the keyframes, and the old receptors that follow the last confirmed
     place) are aligned to the current scan by a 2D scan matcher; a sample
     without an event whose scan no longer verifies the place confirmed last
-    is answered the same way (a view change, change 8). Beams are
+    is answered the same way (a view change, change 8). A match's evidence
+    loses the structure either scan holds where the other saw free space
+    (change 9). Beams are
     evenly spaced from ``angle_min`` to ``angle_max`` (radians, first beam
     first); a range of ``max_range`` or more is not matched (the shared logs
     mark no return with the sensor's maximum, 50–82 m).
@@ -106,6 +108,12 @@ class RecognitionParams(_Frozen):
     spacing: float = Field(0.1, gt=0.0, description="the scan is thinned to this spacing (m)")
     confirm: int = Field(
         20, ge=1, description="inliers (≈ decimetres of matched structure) that confirm a place"
+    )
+    free_space_margin: float | None = Field(
+        0.2,
+        gt=0.0,
+        description="structure of one scan that the other saw through by more than this "
+        "(m) counts against a match (change 9); None: free space not used",
     )
     place_radius: float = Field(
         3.0, gt=0.0, description="a scan aligned further (m) from a keyframe is not at its place"

@@ -31,6 +31,7 @@ from numpy.typing import NDArray
 
 from ..params import RecognitionParams
 from ..state import RecognitionState
+from .free_space import conflicts, horizon
 from .keyframes import KeyframeStore, descriptor
 from .matcher import (
     Match,
@@ -44,13 +45,28 @@ from .matcher import (
     thin_points,
 )
 
-__all__ = ["SOURCES", "Candidate", "Recognizer", "confidence"]
+__all__ = ["SOURCES", "Candidate", "Recognizer", "confidence", "evidence", "scored"]
 
 F64 = NDArray[np.float64]
 
 SOURCES = ("wave", "cluster", "appearance", "track", "recent")
 _TRACK_KEPT = 2  # confirmed places followed at the next event
 _TARGETS_CACHED = 256  # prepared keyframes kept: the same few recur event after event
+
+
+class _Keyframe(NamedTuple):
+    """A keyframe made ready for verification (derived from the store, cached)."""
+
+    target: Target | None
+    horizon: F64
+    """How far each of its beams saw free (:func:`.free_space.horizon`)."""
+
+
+class _Scan(NamedTuple):
+    """The current scan made ready for verification."""
+
+    query: Query
+    horizon: F64
 
 
 class Candidate(NamedTuple):
@@ -76,14 +92,31 @@ OFF_PLACE = 0.25
 """What is left of a match's evidence when the scan lies outside the place."""
 
 
-def evidence(m: Match, radius: float, heading: float) -> int:
-    """Matched structure, counted from both sides; a quarter of it where the
+def evidence(m: Match, radius: float, heading: float, conflicting: int = 0) -> int:
+    """Matched structure, counted from both sides, less the ``conflicting``
+    structure (:func:`.free_space.conflicts`); a quarter of it where the
     alignment puts the scan further than ``radius`` metres or ``heading``
     radians from the keyframe (a neighbouring place, not this one)."""
-    e = min(m.inliers, m.overlap)
+    e = max(0, min(m.inliers, m.overlap) - conflicting)
     if math.hypot(m.dx, m.dy) > radius or abs(m.dtheta) > heading:
         return int(e * OFF_PLACE)
     return e
+
+
+def scored(
+    m: Match, query: F64, query_horizon: F64, target: F64, target_horizon: F64,
+    p: RecognitionParams,
+) -> int:  # fmt: skip
+    """The :func:`evidence` of match ``m`` between thinned ``query`` and
+    ``target`` points, with the free-space conflicts that ``p`` asks for
+    (their beams' :func:`.free_space.horizon`)."""
+    against = 0
+    if p.free_space_margin is not None:
+        against = conflicts(
+            query, query_horizon, target, target_horizon, (m.dx, m.dy, m.dtheta),
+            p.angle_min, p.angle_max, p.free_space_margin,
+        )  # fmt: skip
+    return evidence(m, p.place_radius, p.place_heading, against)
 
 
 def confidence(inliers: int | None, activity: float, confirm: int) -> float:
@@ -109,7 +142,7 @@ class Recognizer:
         self.settings = MatcherSettings(inlier=params.inlier, spacing=params.spacing)
         # the cascade's first stage: no forward shifts, no refinement
         self.quick = self.settings._replace(shifts=(0.0,), iterations=0)
-        self._targets: OrderedDict[int, Target | None] = OrderedDict()  # derived, never saved
+        self._targets: OrderedDict[int, _Keyframe] = OrderedDict()  # derived, never saved
         self.keyframes: KeyframeStore | None = None  # made by the first keyframe
         self.born = np.zeros(0)  # creation time by local receptor id (NaN: unknown)
         self.track: list[int] = []  # receptors confirmed at the last event
@@ -135,8 +168,7 @@ class Recognizer:
         points = scan_points(ranges, p.angle_min, p.angle_max, p.max_range)
         desc = descriptor(points)
         found = self.candidates(t, desc, [r for r, _ in wave], cluster)
-        query = prepare_query(thin_points(points, p.spacing), self.settings)
-        out = self._verify(query, dict(wave), found)
+        out = self._verify(self._scan(ranges, points), dict(wave), found)
         self.track = [c.receptor for c in out if c.inliers >= p.confirm][:_TRACK_KEPT]
         if created is not None:
             if created >= self.born.size:
@@ -157,9 +189,10 @@ class Recognizer:
         if kf is None or row is None:
             return True
         points = scan_points(ranges, p.angle_min, p.angle_max, p.max_range)
-        query = prepare_query(thin_points(points, p.spacing), self.settings)
-        m = match_prepared(query, self._target(self.track[0], row), self.quick)
-        return evidence(m, p.place_radius, p.place_heading) >= p.confirm
+        return (
+            self._evidence(self._scan(ranges, points), self._target(self.track[0], row), True)[0]
+            >= p.confirm
+        )
 
     # snapshot support
     def state(self) -> RecognitionState:
@@ -211,7 +244,12 @@ class Recognizer:
                 offer(nxt, "track")
         return out
 
-    def _target(self, receptor: int, row: int) -> Target | None:
+    def _scan(self, ranges: F64, points: F64) -> _Scan:
+        p = self.p
+        query = prepare_query(thin_points(points, p.spacing), self.settings)
+        return _Scan(query, horizon(ranges, p.max_range))
+
+    def _target(self, receptor: int, row: int) -> _Keyframe:
         """The prepared keyframe of ``receptor`` (cached, least recently used out)."""
         cache = self._targets
         if receptor in cache:
@@ -220,20 +258,31 @@ class Recognizer:
         assert self.keyframes is not None
         p = self.p
         pts = self.keyframes.points(row, p.angle_min, p.angle_max, p.max_range)
-        t = cache[receptor] = prepare_target(pts, self.settings)
+        ranges = self.keyframes.ranges[row].astype(np.float64)
+        k = cache[receptor] = _Keyframe(
+            prepare_target(pts, self.settings), horizon(ranges, p.max_range)
+        )
         if len(cache) > _TARGETS_CACHED:
             cache.popitem(last=False)
-        return t
+        return k
+
+    def _evidence(self, scan: _Scan, keyframe: _Keyframe, quick: bool) -> tuple[int, Match]:
+        """Match ``scan`` to ``keyframe`` (the quick matcher or the full one) and score it."""
+        m = match_prepared(scan.query, keyframe.target, self.quick if quick else self.settings)
+        if keyframe.target is None:
+            return 0, m
+        t = keyframe.target.thinned
+        return scored(m, scan.query.points, scan.horizon, t, keyframe.horizon, self.p), m
 
     def _verify(
-        self, query: Query, active: dict[int, float], found: dict[int, list[str]]
+        self, scan: _Scan, active: dict[int, float], found: dict[int, list[str]]
     ) -> list[Candidate]:
         """A cascade: every candidate through the quick matcher, the
         ``p.refine`` best of those through the full one (most candidates are
         wrong, and the full matcher is where the time goes)."""
         p, kf = self.p, self.keyframes
         out: list[Candidate] = []
-        quick: list[tuple[int, int, Target | None, Match]] = []  # (evidence, receptor, ...)
+        quick: list[tuple[int, int, _Keyframe, Match]] = []  # (evidence, receptor, ...)
         for r, sources in found.items():
             for s in sources:
                 self.hits[s] += 1
@@ -243,14 +292,13 @@ class Recognizer:
                 c = confidence(None, a, p.confirm)
                 out.append(Candidate(r, a, c, False, 0, None, tuple(sources)))
                 continue
-            target = self._target(r, row)
-            m = match_prepared(query, target, self.quick)
-            quick.append((evidence(m, p.place_radius, p.place_heading), r, target, m))
+            keyframe = self._target(r, row)
+            e, m = self._evidence(scan, keyframe, True)
+            quick.append((e, r, keyframe, m))
         quick.sort(key=lambda q: (-q[0], q[1]))
-        for rank, (e, r, target, m) in enumerate(quick):
+        for rank, (e, r, keyframe, m) in enumerate(quick):
             if rank < p.refine:
-                m = match_prepared(query, target, self.settings)
-                e = evidence(m, p.place_radius, p.place_heading)
+                e, m = self._evidence(scan, keyframe, False)
             a = active.get(r, 0.0)
             c = confidence(e, a, p.confirm)
             offset = (m.dx, m.dy, m.dtheta)
