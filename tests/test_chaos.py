@@ -271,9 +271,12 @@ def test_flood_of_garbage_and_huge_messages(mesh, freiburg_scans, params_file) -
         t.join(60)
     want = {"decode_error": flood["garbage"], "too_large": flood["huge"]}
     deadline = time.monotonic() + 60
+    st = None
     while time.monotonic() < deadline:
-        (reply,) = [r for r in mesh.transport.get(keys.status(mesh.name, mod), timeout=10) if r.ok]
-        st = w.decode(reply.payload, (w.Status,), max_size=None)
+        replies = [r for r in mesh.transport.get(keys.status(mesh.name, mod), timeout=10) if r.ok]
+        if not replies:  # the node still works through the flood's backlog: ask again
+            continue
+        st = w.decode(replies[0].payload, (w.Status,), max_size=None)
         if (
             st.rejected.get("decode_error", 0) + st.rejected.get("overload", 0)
             >= want["decode_error"]
@@ -281,6 +284,7 @@ def test_flood_of_garbage_and_huge_messages(mesh, freiburg_scans, params_file) -
             break
     rss1 = _rss_kb(node.pid)
     figures = f"{flood}, 500 samples in {fed_in:.1f} s, RSS {rss0 // 1024} -> {rss1 // 1024} MB"
+    assert st is not None, f"the node answered no status request in 60 s: {figures}"
     assert st.samples == 600, figures  # every real sample learned
     assert st.rejected.get("decode_error", 0) == want["decode_error"]
     assert st.rejected.get("too_large", 0) == want["too_large"]

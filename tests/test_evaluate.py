@@ -76,6 +76,17 @@ def test_pr_curve_by_hand() -> None:
     assert (s.queries, s.answered, s.correct, s.revisits) == (5, 4, 2, 5)
 
 
+def test_pr_at_a_confidence_is_what_acting_on_those_answers_gives() -> None:
+    score = np.array([0.9, 0.8, 0.7, 0.6, np.nan])
+    correct = np.array([True, False, True, False, False])
+    s = ev.precision_recall("x", score, correct, np.ones(5, dtype=bool))
+    assert s.at(0.85) == (pytest.approx(1.0), pytest.approx(0.2))
+    assert s.at(0.7) == (pytest.approx(2 / 3), pytest.approx(0.4))
+    assert s.at(0.0) == (pytest.approx(0.5), pytest.approx(0.4))
+    p, r = s.at(0.95)  # nothing that sure
+    assert math.isnan(p) and r == 0.0
+
+
 def test_pr_ties_form_one_point() -> None:
     s = ev.precision_recall(
         "x", np.array([0.5, 0.5]), np.array([True, False]), np.array([True, True])

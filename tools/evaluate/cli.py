@@ -12,8 +12,12 @@ from .convention import VERIFY_K
 from .scoring import Report, evaluate
 
 __all__ = [
+    "CONFIDENCE_LEVELS",
     "register",
 ]
+
+CONFIDENCE_LEVELS = (0.5, 0.6, 0.7, 0.8, 0.9)
+"""Where the table says what acting on dtem's answers above a confidence gives."""
 
 
 def _table(report: Report) -> Iterable[str]:
@@ -33,6 +37,13 @@ def _table(report: Report) -> Iterable[str]:
             f"{r.name:<22} {fmt(r.auc_pr)} {fmt(r.r_at_100p)} {fmt(r.r_at_99p)} "
             f"{r.queries:>8} {r.answered:>9} {r.correct:>8} {r.revisits:>9}"
         )
+    for r in report.results:
+        if r.name.startswith("dtem") and r.thresholds.size:
+            cells = []
+            for c in CONFIDENCE_LEVELS:
+                prec, rec = r.at(c)
+                cells.append(f"≥{c:.1f}: {fmt(prec).strip()} / {rec:.3f}")
+            yield f"{r.name} precision / recall at confidence " + ", ".join(cells)
     for r in report.results:
         if r.too_recent:
             yield f"{r.name}: {r.too_recent} answer(s) not counted, receptor 60 s old or younger"

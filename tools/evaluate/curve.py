@@ -36,6 +36,15 @@ class Scores:
     recall: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
     thresholds: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
 
+    def at(self, threshold: float) -> tuple[float, float]:
+        """``(precision, recall)`` of the answers scored ``threshold`` or more:
+        what a user who acts only on those gets (precision NaN if there are none)."""
+        kept = np.flatnonzero(self.thresholds >= threshold)
+        if kept.size == 0:
+            return math.nan, 0.0
+        i = int(kept[-1])
+        return float(self.precision[i]), float(self.recall[i])
+
     def summary(self) -> dict[str, Any]:
         """The scalar fields, JSON-ready (NaN becomes None)."""
 
