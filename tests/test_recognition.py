@@ -200,9 +200,10 @@ needs_data = pytest.mark.skipif(not SEATTLE.exists(), reason=f"shared data not f
 
 @pytest.mark.slow
 @needs_data
-def test_laser_hypotheses_are_verified_sorted_and_survive_a_snapshot() -> None:
+def test_laser_hypotheses_are_verified_sorted_and_survive_a_snapshot(monkeypatch) -> None:
     from dtem.tools.logs import load_scans
 
+    monkeypatch.setenv("DTEM_VERIFY_THREADS", "3")
     scans = load_scans(SEATTLE)
     a = Learner(modality="laser")
     for s in scans[:150]:
@@ -222,7 +223,9 @@ def test_laser_hypotheses_are_verified_sorted_and_survive_a_snapshot() -> None:
         [h.confidence for h in hs] == sorted((h.confidence for h in hs), reverse=True)
         for hs in lists
     )
-    # the same stream again: the same answers (no state outside the stream)
+    # the same stream again, verified in one thread: the same answers (no
+    # state outside the stream, and the threads change nothing)
+    monkeypatch.setenv("DTEM_VERIFY_THREADS", "1")
     c = Learner(modality="laser")
     uc = [c.feed_sample(s.t, s.ranges, s.pose) for s in scans]
     assert uc[150:] == ua
@@ -288,3 +291,23 @@ def test_damaged_keyframes_are_refused() -> None:
     doc["crc32"] = zlib.crc32(doc["body"])
     with pytest.raises(CorruptSnapshotError, match="tracked places"):
         Learner.from_bytes(msgpack.packb(doc, use_bin_type=True))
+
+
+def test_verification_threads_keep_the_order_and_the_errors(monkeypatch) -> None:
+    from dtem.core.recognition import workers
+
+    monkeypatch.setenv("DTEM_VERIFY_THREADS", "3")
+    items = list(range(23))
+    assert workers.each(lambda x: x * x, items) == [x * x for x in items]
+    assert workers.each(lambda x: x, [1]) == [1]  # too few to hand off
+
+    def boom(x: int) -> int:
+        if x == 17:
+            raise ValueError("seventeen")
+        return x
+
+    with pytest.raises(ValueError, match="seventeen"):
+        workers.each(boom, items)
+    monkeypatch.setenv("DTEM_VERIFY_THREADS", "many")
+    with pytest.raises(ValueError, match="DTEM_VERIFY_THREADS"):
+        workers.threads()

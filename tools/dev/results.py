@@ -5,8 +5,9 @@
 ``dtem replay`` in process with the default parameters, then ``dtem eval``'s
 scoring (every scan a query, dtem and the three baselines), and once more
 with verification off (``unverified``: the map's own answers, as before
-docs/algorithm.md change 6). It writes ``OUT/results-table.md`` (the table that
-``docs/results.md`` quotes) and ``OUT/img/pr-<log>.png`` (precision-recall
+docs/algorithm.md change 6). It writes ``OUT/results-table.md`` (the tables that
+``docs/results.md`` quotes: the scores, then dtem's precision and recall at
+each confidence) and ``OUT/img/pr-<log>.png`` (precision-recall
 curves of dtem and both baselines). Deterministic; a few minutes on two cores.
 """
 
@@ -110,6 +111,19 @@ def table(results: dict[str, dict[str, dict[str, Any]]]) -> list[str]:
     return lines
 
 
+def confidence_table(results: dict[str, dict[str, dict[str, Any]]]) -> list[str]:
+    """What acting on dtem's answers above a confidence gives, per log (defaults)."""
+    from dtem.tools.evaluate.cli import CONFIDENCE_LEVELS
+
+    head = " | ".join(f"≥ {c:.1f}" for c in CONFIDENCE_LEVELS)
+    lines = [f"| log (precision / recall) | {head} |", "|---" * (len(CONFIDENCE_LEVELS) + 1) + "|"]
+    for log, by_params in results.items():
+        d = by_params["defaults"]["scores"][0]
+        cells = [f"{_fmt(p)} / {_fmt(r)}" for p, r in (d.at(c) for c in CONFIDENCE_LEVELS)]
+        lines.append(f"| {log} | " + " | ".join(cells) + " |")
+    return lines
+
+
 def plot(log: str, by_params: dict[str, dict[str, Any]], path: Path) -> None:
     import matplotlib
 
@@ -167,7 +181,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{log} [{label}]: dtem AUC-PR {_fmt(d.auc_pr)} R@99P {_fmt(d.r_at_99p)}; "
                   + ", ".join(f"{s.name} {_fmt(s.auc_pr)}/{_fmt(s.r_at_99p)}"
                               for s in r["scores"][1:]), flush=True)  # fmt: skip
-    text = "\n".join(table(results)) + "\n"
+    text = "\n".join([*table(results), "", *confidence_table(results)]) + "\n"
     (out / "results-table.md").write_text(text, encoding="utf-8")
     print(text)
     return 0

@@ -44,6 +44,7 @@ from .matcher import (
     scan_points,
     thin_points,
 )
+from .workers import each
 
 __all__ = ["SOURCES", "Candidate", "Recognizer", "confidence", "evidence", "scored"]
 
@@ -279,10 +280,11 @@ class Recognizer:
     ) -> list[Candidate]:
         """A cascade: every candidate through the quick matcher, the
         ``p.refine`` best of those through the full one (most candidates are
-        wrong, and the full matcher is where the time goes)."""
+        wrong, and the full matcher is where the time goes); each stage's
+        matches spread over the cores (:mod:`.workers`)."""
         p, kf = self.p, self.keyframes
         out: list[Candidate] = []
-        quick: list[tuple[int, int, _Keyframe, Match]] = []  # (evidence, receptor, ...)
+        todo: list[tuple[int, _Keyframe]] = []  # (receptor, keyframe) to verify
         for r, sources in found.items():
             for s in sources:
                 self.hits[s] += 1
@@ -292,13 +294,16 @@ class Recognizer:
                 c = confidence(None, a, p.confirm)
                 out.append(Candidate(r, a, c, False, 0, None, tuple(sources)))
                 continue
-            keyframe = self._target(r, row)
-            e, m = self._evidence(scan, keyframe, True)
-            quick.append((e, r, keyframe, m))
-        quick.sort(key=lambda q: (-q[0], q[1]))
-        for rank, (e, r, keyframe, m) in enumerate(quick):
-            if rank < p.refine:
-                e, m = self._evidence(scan, keyframe, False)
+            todo.append((r, self._target(r, row)))
+        matched = each(lambda rk: self._evidence(scan, rk[1], True), todo)
+        quick = sorted(
+            ((e, r, k, m) for (r, k), (e, m) in zip(todo, matched, strict=True)),
+            key=lambda q: (-q[0], q[1]),
+        )
+        refined = each(lambda q: self._evidence(scan, q[2], False), quick[: p.refine])
+        for rank, (e, r, _, m) in enumerate(quick):
+            if rank < len(refined):
+                e, m = refined[rank]
             a = active.get(r, 0.0)
             c = confidence(e, a, p.confirm)
             offset = (m.dx, m.dy, m.dtheta)
