@@ -104,10 +104,10 @@ class RecognitionParams(_Frozen):
     refine: int = Field(
         8, ge=0, le=256, description="candidates the full matcher verifies, the quick one's best"
     )
-    inlier: float = Field(0.1, gt=0.0, description="a matched point lies this close (m)")
+    inlier: float = Field(0.15, gt=0.0, description="a matched point lies this close (m)")
     spacing: float = Field(0.1, gt=0.0, description="the scan is thinned to this spacing (m)")
     confirm: int = Field(
-        20, ge=1, description="inliers (≈ decimetres of matched structure) that confirm a place"
+        10, ge=1, description="inliers (≈ decimetres of matched structure) that confirm a place"
     )
     free_space_margin: float | None = Field(
         0.2,
