@@ -312,7 +312,9 @@ def run_demo(
             client = LandmarkClient(tp, name, timeout=timeout)
             inside = [False] * len(places)
             given = recognised = 0
-            attached = {m: {"asked": 0, "right": 0} for m in LASERS}
+            attached: dict[str, dict[str, Any]] = {
+                m: {"asked": 0, "right": 0, "named": []} for m in LASERS
+            }
             seen_place: set[int] = set()
             bar = None
             if progress:
@@ -339,8 +341,10 @@ def run_demo(
                             label = PLACE_NAMES[k]
                             if k in seen_place:  # experiment 5: does the map name it first?
                                 for m in LASERS:
+                                    named = dash.mods[m].landmark
                                     attached[m]["asked"] += 1
-                                    attached[m]["right"] += dash.mods[m].landmark == label
+                                    attached[m]["right"] += named == label
+                                    attached[m]["named"].append([label, named])
                             seen_place.add(k)
                             res = client.give(label, pose, t)
                             if not res.processed or res.rejected:
