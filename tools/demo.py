@@ -84,6 +84,11 @@ def choose_places(
     return chosen
 
 
+def _has_lists(dash: Any, want: dict[str, int]) -> bool:
+    """Whether the dashboard has received ``want[m]`` lists of each modality ``m``."""
+    return all(dash.mods[m].lists >= n for m, n in want.items())
+
+
 @dataclass
 class DemoResult:
     log: str
@@ -340,6 +345,10 @@ def run_demo(
                         if near and not inside[k]:
                             label = PLACE_NAMES[k]
                             if k in seen_place:  # experiment 5: does the map name it first?
+                                # every list the nodes published so far has reached the
+                                # dashboard: the answer read is the one for this scan
+                                listed = {m: feeder.progress[m].lists for m in LASERS}
+                                dash.wait_for(lambda d, n=listed: _has_lists(d, n), timeout)
                                 for m in LASERS:
                                     named = dash.mods[m].landmark
                                     attached[m]["asked"] += 1
