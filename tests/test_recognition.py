@@ -11,8 +11,7 @@ import pytest
 
 from dtem.core import CorruptSnapshotError, Learner, Params
 from dtem.core.params import RecognitionParams
-from dtem.core.recognition import Recognizer, match_scans, scan_points, thin_points
-from dtem.core.recognition import Match
+from dtem.core.recognition import Match, Recognizer, match_scans, scan_points, thin_points
 from dtem.core.recognition.free_space import conflicts, horizon, seen_through
 from dtem.core.recognition.keyframes import KeyframeStore, descriptor
 from dtem.core.recognition.recognizer import confidence, evidence
