@@ -452,11 +452,15 @@ def test_cli_table_and_json(tmp_path: Path, capsys: pytest.CaptureFixture[str]) 
     assert run_cli(["eval", str(log), "--events", str(events)]) == 0
     table = capsys.readouterr().out
     assert "AUC-PR" in table and "dtem[laser]" in table and "sequence-10" in table
+    assert "dtem[laser] precision / recall at confidence" in table
     cli = ["eval", str(log), "--events", str(events), "--json", "--queries", "events"]
     assert run_cli([*cli, "--all-scans"]) == 0
     report = json.loads(capsys.readouterr().out)
     rows = {r["name"]: r for r in report["results"]}
     assert rows["dtem[laser]"]["auc_pr"] == 1.0
+    levels = rows["dtem[laser]"]["at_confidence"]
+    assert [c["confidence"] for c in levels] == [0.5, 0.6, 0.7, 0.8, 0.9]
+    assert "at_confidence" not in rows["nearest-neighbour"]
     assert rows["dtem[laser]"]["queries"] == 200
     assert rows["nearest-neighbour"]["queries"] == 2 * LAP
     assert report["all_scans"] is True and report["scans"] == 2 * LAP

@@ -113,7 +113,7 @@ def table(results: dict[str, dict[str, dict[str, Any]]]) -> list[str]:
 
 def confidence_table(results: dict[str, dict[str, dict[str, Any]]]) -> list[str]:
     """What acting on dtem's answers above a confidence gives, per log (defaults)."""
-    from dtem.tools.evaluate.cli import CONFIDENCE_LEVELS
+    from dtem.tools.evaluate.convention import CONFIDENCE_LEVELS
 
     head = " | ".join(f"≥ {c:.1f}" for c in CONFIDENCE_LEVELS)
     lines = [f"| log (precision / recall) | {head} |", "|---" * (len(CONFIDENCE_LEVELS) + 1) + "|"]

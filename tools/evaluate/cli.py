@@ -8,16 +8,12 @@ import math
 from collections.abc import Iterable
 from typing import Any
 
-from .convention import VERIFY_K
+from .convention import CONFIDENCE_LEVELS, VERIFY_K
 from .scoring import Report, evaluate
 
 __all__ = [
-    "CONFIDENCE_LEVELS",
     "register",
 ]
-
-CONFIDENCE_LEVELS = (0.5, 0.6, 0.7, 0.8, 0.9)
-"""Where the table says what acting on dtem's answers above a confidence gives."""
 
 
 def _table(report: Report) -> Iterable[str]:

@@ -6,6 +6,7 @@ import math
 
 __all__ = [
     "CLIP_RANGE",
+    "CONFIDENCE_LEVELS",
     "LAP_TOLERANCE",
     "MAX_DISTANCE",
     "MAX_HEADING",
@@ -30,5 +31,7 @@ SEQUENCE_LENGTH = 10
 VERIFY_K = 5
 """Candidates the two-step baseline verifies (ALGORITHM §9: K = 5 holds most
 of what K = 20 gains)."""
+CONFIDENCE_LEVELS = (0.5, 0.6, 0.7, 0.8, 0.9)
+"""Where ``dtem eval`` says what acting on dtem's answers above a confidence gives."""
 LAP_TOLERANCE = 0.1
 """Fraction of a lap within which two sonar readings are at the same place."""

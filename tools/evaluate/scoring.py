@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -11,7 +12,7 @@ import numpy as np
 
 from ..logs import Scan, load_scans
 from .baselines import baseline_scores
-from .convention import MIN_AGE, VERIFY_K
+from .convention import CONFIDENCE_LEVELS, MIN_AGE, VERIFY_K
 from .curve import Scores, precision_recall
 from .errors import EvaluationError
 from .events import Event, event_scan_indices, read_events, receptor_creation
@@ -114,8 +115,21 @@ class Report:
             "queries": self.queries,
             "all_scans": self.all_scans,
             "lap_starts": list(self.lap_starts) if self.lap_starts is not None else None,
-            "results": [r.summary() for r in self.results],
+            "results": [_summary(r) for r in self.results],
         }
+
+
+def _summary(r: Scores) -> dict[str, Any]:
+    """``r``'s summary; dtem's with its precision and recall at each confidence."""
+    out = r.summary()
+    if r.name.startswith("dtem"):
+        out["at_confidence"] = []
+        for c in CONFIDENCE_LEVELS:
+            p, rec = r.at(c)
+            out["at_confidence"].append(
+                {"confidence": c, "precision": None if math.isnan(p) else p, "recall": rec}
+            )
+    return out
 
 
 def evaluate(
