@@ -40,6 +40,9 @@ def test_bad_labels_are_rejected_with_a_reason(label, why):
 def test_good_labels_pass():
     for label in ("door", "kitchen door", "é" * 128, "a" * 256, "門 3", "🚪"):
         assert w.decode(w.encode(w.Landmark(t=1.0, label=label)), (w.Landmark,)).label == label
+    # a lock-step replay's landmark names the lists it waits for, as a sample does
+    msg = w.Landmark(t=1.0, label="door", sync={"laser": 3})
+    assert w.decode(w.encode(msg), (w.Landmark,)).sync == {"laser": 3}
 
 
 @pytest.mark.parametrize(("label", "why"), BAD_LABELS[:5])

@@ -312,7 +312,9 @@ def run_demo(
             dash.start()
             if not dash.wait_seen(every, timeout):
                 raise ToolError("the nodes' heartbeats did not reach the dashboard")
-            feeder = Feeder(tp, name, LASERS, rate=None, timeout=timeout)
+            # the landmark node in the lock-step too: its inputs wait for the lasers'
+            # lists, the lasers' next scans for its list: the same run every time
+            feeder = Feeder(tp, name, LASERS, rate=None, timeout=timeout, sync_with=[LANDMARKS])
             feeder.wait_ready(storage=True, timeout=timeout)
             client = LandmarkClient(tp, name, timeout=timeout)
             inside = [False] * len(places)
@@ -355,11 +357,12 @@ def run_demo(
                                     attached[m]["right"] += named == label
                                     attached[m]["named"].append([label, named])
                             seen_place.add(k)
-                            res = client.give(label, pose, t)
+                            res = client.give(label, pose, t, sync=feeder.sync_counts())
                             if not res.processed or res.rejected:
                                 raise ToolError(f"the landmark node did not take it: {res.line()}")
                             given += 1
                             recognised += res.recognised
+                            feeder.wait_progress(LANDMARKS, client.samples or 0, timeout)
                         inside[k] = near
                 feeder.drain()
                 intr.check()

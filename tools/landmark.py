@@ -184,8 +184,11 @@ class LandmarkClient:
         t: float | str = "mesh",
         *,
         wait: bool = True,
+        sync: dict[str, int] | None = None,
     ) -> GiveResult:
-        """Publish one landmark; with ``wait``, until the node has processed it."""
+        """Publish one landmark; with ``wait``, until the node has processed it.
+        ``sync`` (a lock-step replay): the lists of other modalities the node
+        applies first, as a sample's."""
         from dtem import wire as w
 
         w.check_label(label)
@@ -199,7 +202,7 @@ class LandmarkClient:
         known = wait and label in self.known_labels()
         before, rej_before = self.samples or 0, self.rejected
         self.lists.clear()
-        self._pub.put(w.encode(w.Landmark(t=tf, label=label, pose=pose)))
+        self._pub.put(w.encode(w.Landmark(t=tf, label=label, pose=pose, sync=sync)))
         if not wait:
             return GiveResult(label, tf, False, {}, False, None)
         done = self._pump(until=lambda: (self.samples or 0) > before, timeout=self.timeout)

@@ -5,9 +5,10 @@ A :class:`Feeder` publishes ``(t, {modality: sample}, pose)`` steps to
 (``dtem/<m>/<mod>/progress``) for flow control:
 
 - **lock-step** (``sync=True``, the default): each step's samples carry
-  ``sync``, the number of activity lists each fed modality had published
-  when it finished the previous step, and the feeder waits until every node
-  has processed the step. The nodes then compute exactly
+  ``sync``, the number of activity lists each fed modality (and each of
+  ``sync_with``, modalities someone else feeds in lock-step too, such as a
+  landmark client) had published when it finished the previous step, and
+  the feeder waits until every node has processed the step. The nodes then compute exactly
   :func:`dtem.core.fusion.run_fused` (with ``--clock source``).
 - **windowed** (``sync=False``): at most ``window`` samples per node in flight;
   fusion then follows arrival order, as with live sensors. Without ``rate``
@@ -59,6 +60,7 @@ class Feeder:
         rate: float | None = None,
         timeout: float = 30.0,
         batch: int = 256,
+        sync_with: Sequence[str] = (),
     ) -> None:
         if not modalities:
             raise FeedError("no modalities to feed")
@@ -66,6 +68,9 @@ class Feeder:
         self.mesh = keys.check_name(mesh, "mesh")
         self.modalities = sorted(keys.check_name(m, "modality") for m in modalities)
         self.sync = sync
+        # modalities someone else feeds (a landmark client) whose lists each
+        # lock-step sample also waits for, so that fusing them is deterministic too
+        self.sync_with = sorted(keys.check_name(m, "modality") for m in sync_with)
         self.window = max(1, window)
         self.rate = rate
         self.timeout = timeout
@@ -101,7 +106,7 @@ class Feeder:
         except InputError as exc:
             log.warning("bad progress on %s: %s", s.key, exc)
             return
-        if p.modality in self._pubs:
+        if p.modality in self._pubs or p.modality in self.sync_with:
             self.progress[p.modality] = p
 
     def _drain_queue(self) -> None:
@@ -120,6 +125,22 @@ class Feeder:
             if left <= 0:
                 raise FeedError(f"timed out waiting for {what}")
             self._take(min(left, 0.5))
+
+    def sync_counts(self) -> dict[str, int]:
+        """The lists each fed modality and each of ``sync_with`` has published
+        so far, as far as the feeder knows: what a lock-step input waits for."""
+        mods = [*self.modalities, *(m for m in self.sync_with if m in self.progress)]
+        return {m: self.progress[m].lists for m in mods}
+
+    def wait_progress(self, modality: str, samples: int, timeout: float | None = None) -> None:
+        """Wait until the node of ``modality`` (fed, or in ``sync_with``)
+        reports ``samples`` inputs processed."""
+
+        def done() -> bool:
+            p = self.progress.get(modality)
+            return p is not None and p.samples >= samples
+
+        self._wait(done, f"{modality} to process {samples} inputs", timeout)
 
     def wait_ready(self, *, storage: bool = False, timeout: float | None = None) -> None:
         """Wait until every fed modality has a node that matches our publisher and
@@ -185,7 +206,7 @@ class Feeder:
         for m in self.modalities:
             self._seq.setdefault(m, 0)
         self._pace(t)
-        sync = {m: self.progress[m].lists for m in self.modalities} if self.sync else None
+        sync = self.sync_counts() if self.sync else None
         sent: list[tuple[str, int]] = []
         for m in self.modalities:
             x = samples.get(m)

@@ -149,6 +149,11 @@ class Landmark(Message):
     t: Time
     label: Label
     pose: Pose | None = Field(default=None, description="where it was given, evaluation only")
+    sync: dict[str, int] | None = Field(
+        default=None,
+        description="lock-step replay: before this landmark, apply this many activity lists "
+        "of each named modality (as a sample's `sync`)",
+    )
 
 
 class HypothesisEntry(BaseModel):

@@ -397,7 +397,7 @@ class MapperNode:
             if not (force or self._ready(msg)):
                 if time.monotonic() - since < self.cfg.sync_timeout:
                     break
-                self._reject("sync_timeout", f"lists {msg.sync} not all arrived", "sync")  # type: ignore[union-attr]
+                self._reject("sync_timeout", f"lists {msg.sync} not all arrived", "sync")
             self._pending.popleft()
             self._apply_remote(getattr(msg, "sync", None))
             self._process(msg)
