@@ -36,7 +36,9 @@ def threads() -> int:
             return max(1, int(text))
         except ValueError:
             raise ValueError(f"DTEM_VERIFY_THREADS must be a whole number, not {text!r}") from None
-    return max(1, min(_MAX_THREADS, len(os.sched_getaffinity(0))))
+    affinity = getattr(os, "sched_getaffinity", None)  # not on macOS or Windows
+    cores = len(affinity(0)) if affinity is not None else (os.cpu_count() or 1)
+    return max(1, min(_MAX_THREADS, cores))
 
 
 def each(fn: Callable[[T], R], items: Sequence[T]) -> list[R]:
