@@ -166,6 +166,9 @@ def test_landmark_and_locate_commands_on_a_live_mesh(
     assert set(rows) == {"landmarks", "laser_left"}
     assert rows["laser_left"]["events"] > 0 and rows["laser_left"]["continuity"] is not None
     assert all(h["label"] == "desk" for h in rows["landmarks"]["hypotheses"])
+    # what a user thresholds, and where the robot is from a verified place
+    assert all({"confidence", "verified", "offset"} <= set(h) for r in rows.values()
+               for h in r["hypotheses"])  # fmt: skip
     st = w.decode(mesh.transport.get(keys.status(mesh.name, "landmarks"))[0].payload, (w.Status,))
     assert st.labels == {"door": 0, "desk": 1} and st.samples == 3 and not st.rejected
     assert main(["locate", *zflags, "--timeout", "30"]) == 0

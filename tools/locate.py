@@ -53,6 +53,9 @@ def _row(st: Any) -> dict[str, Any]:
             {
                 "id": h.id,
                 "activity": h.activity,
+                "confidence": h.confidence,
+                "verified": h.verified,
+                "offset": None if h.offset is None else list(h.offset),
                 "sensors": h.sensors,
                 "pose": None if h.pose is None else list(h.pose),
                 "label": h.label,
@@ -109,5 +112,8 @@ def run(args: argparse.Namespace) -> int:
             lm = "" if name is None else f"  landmark {name!r}"
             if h["landmark_weight"] is not None:
                 lm += f" (ω {h['landmark_weight']:.2f})"
-            print(f"  r{h['id']}: activity {h['activity']:.3f}{where}{lm}")
+            sure = "" if h["confidence"] is None else f"confidence {h['confidence']:.2f}, "
+            if h["offset"] is not None:  # verified: where the robot is from that place
+                where += " offset ({:+.2f} m, {:+.2f} m, {:+.2f} rad)".format(*h["offset"])
+            print(f"  r{h['id']}: {sure}activity {h['activity']:.3f}{where}{lm}")
     return 0
