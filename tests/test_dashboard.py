@@ -84,6 +84,7 @@ def test_dashboard_records_a_live_mesh(mesh, freiburg_scans, params_file, tmp_pa
         assert dash.mods[m].lists == st.lists_out > 0
         assert len(rows[f"/{m}/continuity"]["Scalars:scalars"]) == st.lists_out
         assert len(rows[f"/{m}/activity/top1"]["Scalars:scalars"]) > 0
+        assert len(rows[f"/{m}/confidence/top1"]["Scalars:scalars"]) > 0  # laser: verified
         graph = rows[f"/{m}/graph"]
         assert len(graph["GraphNodes:node_ids"][-1]) == st.stats["receptors"]
         assert graph["GraphEdges:edges"][-1], "no edges drawn"

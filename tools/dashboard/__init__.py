@@ -11,6 +11,7 @@ entity                           what
                                  node's ``map`` queryable every ``--graph-every`` seconds
 ``/<mod>/graph/top``             the top hypothesis, highlighted
 ``/<mod>/activity/top1..3``      activity of the top hypotheses after each event
+``/<mod>/confidence/top1..3``    their confidence (a verifying modality: what to act on)
 ``/<mod>/continuity``            continuity after each event
 ``/<mod>/counts/*``              receptors, edges, cross edges (from the node's status)
 ``/trajectory/path``             the robot's poses, when samples carry them

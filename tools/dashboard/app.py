@@ -241,6 +241,8 @@ class Dashboard:
         rec.log(f"{mod}/continuity", rr.Scalars([lst.continuity]))
         for k, h in enumerate(lst.hypotheses[:3]):
             rec.log(f"{mod}/activity/top{k + 1}", rr.Scalars([h.activity]))
+            if h.confidence is not None:  # a verifying modality: what to act on
+                rec.log(f"{mod}/confidence/top{k + 1}", rr.Scalars([h.confidence]))
         for h in lst.hypotheses:
             if h.label or h.landmark:
                 st.names[h.id] = h.label or h.landmark

@@ -34,8 +34,9 @@ def blueprint(modalities: list[str]) -> Any:
     series = rrb.TimeSeriesView(
         origin="/",
         contents=[f"/{m}/activity/**" for m in modalities]
+        + [f"/{m}/confidence/**" for m in modalities]
         + [f"/{m}/continuity" for m in modalities],
-        name="activity & continuity",
+        name="activity, confidence & continuity",
     )
     counts = rrb.TimeSeriesView(
         origin="/", contents=[f"/{m}/counts/**" for m in modalities], name="counts"
