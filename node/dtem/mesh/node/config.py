@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Literal, Protocol
 
 from dtem import wire as w
 from dtem.core import Params
 from dtem.core.errors import DtemError
-from dtem.core.types import Hypothesis, Pose, Prediction, RemoteHypothesis, Update
+from dtem.core.fusion import FusedLearner
+from dtem.core.types import Pose, Prediction, Update
 
 __all__ = ["Clock", "LearnerLike", "NodeConfig", "NodeError"]
 
@@ -21,21 +21,15 @@ class NodeError(DtemError):
     """A node cannot start (bad configuration)."""
 
 
-class LearnerLike(Protocol):
-    """The learner API a node drives (:class:`dtem.core.Learner` and the reference)."""
+class LearnerLike(FusedLearner, Protocol):
+    """The learner API a node drives (:class:`dtem.core.Learner` and the
+    reference): what fusion needs (:class:`dtem.core.fusion.FusedLearner`) and more."""
 
     params: Params
 
-    def feed_sample(self, t: float, x: Any, pose: Pose | None = None) -> Update | None: ...
     def feed_event(
         self, t: float, cls: int, similarity: float, pose: Pose | None = None
     ) -> Update: ...
-    def feed_remote(
-        self,
-        modality: str,
-        hypotheses: Sequence[RemoteHypothesis | Hypothesis],
-        t: float | None = None,
-    ) -> None: ...
     def anticipate(self, now: float) -> Prediction | None: ...
     @property
     def next_anticipation(self) -> float | None: ...
