@@ -229,6 +229,12 @@ def baseline_matches(
     return out
 
 
+class _ScanView(NamedTuple):
+    points: np.ndarray
+    thinned: np.ndarray
+    horizon: np.ndarray
+
+
 class ScanVerifier:
     """The standard two-step pipeline's second step, with dtem's own matcher
     and scoring (:mod:`dtem.core.recognition`): every scan of the log is a
@@ -246,33 +252,34 @@ class ScanVerifier:
         )
         self.settings = MatcherSettings(inlier=self.p.inlier, spacing=self.p.spacing)
         self.scans = scans
-        self._points: dict[int, np.ndarray] = {}
+        self._seen: dict[int, _ScanView] = {}
 
-    def points(self, i: int) -> np.ndarray:
-        from dtem.core.recognition import scan_points
+    def _view(self, i: int) -> _ScanView:
+        """Scan ``i``'s points, thinned points and beam horizon, made once."""
+        from dtem.core.recognition import scan_points, thin_points
+        from dtem.core.recognition.free_space import horizon
 
-        pts = self._points.get(i)
-        if pts is None:
+        v = self._seen.get(i)
+        if v is None:
             p = self.p
-            pts = scan_points(self.scans[i].ranges, p.angle_min, p.angle_max, p.max_range)
-            self._points[i] = pts
-        return pts
+            ranges = self.scans[i].ranges
+            pts = scan_points(ranges, p.angle_min, p.angle_max, p.max_range)
+            v = self._seen[i] = _ScanView(
+                pts, thin_points(pts, p.spacing), horizon(ranges, p.max_range)
+            )
+        return v
 
     def best(self, i: int, candidates: np.ndarray) -> tuple[float, int]:
         """``(confidence, scan)`` of the candidate that verifies best (first on ties)."""
-        from dtem.core.recognition import match_scans, thin_points
-        from dtem.core.recognition.free_space import horizon
+        from dtem.core.recognition import match_scans
         from dtem.core.recognition.recognizer import confidence, scored
 
-        p = self.p
-        query = thin_points(self.points(i), p.spacing)
-        seen = horizon(self.scans[i].ranges, p.max_range)
+        p, q = self.p, self._view(i)
         best_e, best_j = -1, int(candidates[0])
         for j in candidates.tolist():
-            target = self.points(j)
-            m = match_scans(query, target, self.settings)
-            thinned = thin_points(target, p.spacing)
-            e = scored(m, query, seen, thinned, horizon(self.scans[j].ranges, p.max_range), p)
+            k = self._view(j)
+            m = match_scans(q.thinned, k.points, self.settings)
+            e = scored(m, q.thinned, q.horizon, k.thinned, k.horizon, p)
             if e > best_e:
                 best_e, best_j = e, j
         return confidence(best_e, 0.0, p.confirm), best_j
