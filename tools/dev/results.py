@@ -119,7 +119,7 @@ def confidence_table(results: dict[str, dict[str, dict[str, Any]]]) -> list[str]
     lines = [f"| log (precision / recall) | {head} |", "|---" * (len(CONFIDENCE_LEVELS) + 1) + "|"]
     for log, by_params in results.items():
         d = by_params["defaults"]["scores"][0]
-        cells = [f"{_fmt(p)} / {_fmt(r)}" for p, r in (d.at(c) for c in CONFIDENCE_LEVELS)]
+        cells = [f"{_fmt(p)} / {_fmt(r)}" for _, p, r in d.at_levels()]
         lines.append(f"| {log} | " + " | ".join(cells) + " |")
     return lines
 

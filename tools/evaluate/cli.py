@@ -8,7 +8,7 @@ import math
 from collections.abc import Iterable
 from typing import Any
 
-from .convention import CONFIDENCE_LEVELS, VERIFY_K
+from .convention import VERIFY_K
 from .scoring import Report, evaluate
 
 __all__ = [
@@ -35,10 +35,7 @@ def _table(report: Report) -> Iterable[str]:
         )
     for r in report.results:
         if r.name.startswith("dtem") and r.thresholds.size:
-            cells = []
-            for c in CONFIDENCE_LEVELS:
-                prec, rec = r.at(c)
-                cells.append(f"≥{c:.1f}: {fmt(prec).strip()} / {rec:.3f}")
+            cells = [f"≥{c:.1f}: {fmt(prec).strip()} / {rec:.3f}" for c, prec, rec in r.at_levels()]
             yield f"{r.name} precision / recall at confidence " + ", ".join(cells)
     for r in report.results:
         if r.too_recent:

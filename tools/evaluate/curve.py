@@ -8,6 +8,8 @@ from typing import Any
 
 import numpy as np
 
+from .convention import CONFIDENCE_LEVELS
+
 __all__ = [
     "Scores",
     "precision_recall",
@@ -44,6 +46,10 @@ class Scores:
             return math.nan, 0.0
         i = int(kept[-1])
         return float(self.precision[i]), float(self.recall[i])
+
+    def at_levels(self) -> list[tuple[float, float, float]]:
+        """``(confidence, precision, recall)`` at each of :data:`CONFIDENCE_LEVELS`."""
+        return [(c, *self.at(c)) for c in CONFIDENCE_LEVELS]
 
     def summary(self) -> dict[str, Any]:
         """The scalar fields, JSON-ready (NaN becomes None)."""

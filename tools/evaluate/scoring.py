@@ -12,7 +12,7 @@ import numpy as np
 
 from ..logs import Scan, load_scans
 from .baselines import baseline_scores
-from .convention import CONFIDENCE_LEVELS, MIN_AGE, VERIFY_K
+from .convention import MIN_AGE, VERIFY_K
 from .curve import Scores, precision_recall
 from .errors import EvaluationError
 from .events import Event, event_scan_indices, read_events, receptor_creation
@@ -123,12 +123,10 @@ def _summary(r: Scores) -> dict[str, Any]:
     """``r``'s summary; dtem's with its precision and recall at each confidence."""
     out = r.summary()
     if r.name.startswith("dtem"):
-        out["at_confidence"] = []
-        for c in CONFIDENCE_LEVELS:
-            p, rec = r.at(c)
-            out["at_confidence"].append(
-                {"confidence": c, "precision": None if math.isnan(p) else p, "recall": rec}
-            )
+        out["at_confidence"] = [
+            {"confidence": c, "precision": None if math.isnan(p) else p, "recall": rec}
+            for c, p, rec in r.at_levels()
+        ]
     return out
 
 
