@@ -4,6 +4,8 @@ entities with the counts the nodes report."""
 
 from __future__ import annotations
 
+import time
+
 import pytest
 from dtem.tools.dashboard import Dashboard, recording
 from dtem.tools.landmark import LandmarkClient
@@ -118,3 +120,45 @@ def test_served_viewer_listens_on_loopback_only_and_ends():
         proc.terminate()
         proc.wait(20)
     assert not psutil.pid_exists(proc.pid) or psutil.Process(proc.pid).status() == "zombie"
+
+
+class _SlowRecording:
+    """A memory recording whose every log call takes a while: what makes a
+    message's handling long enough for a waiter to look in the middle of it."""
+
+    def __init__(self, mesh: str) -> None:
+        self._rec = recording(mesh)
+
+    def log(self, *args: object, **kw: object) -> None:
+        time.sleep(0.01)
+        self._rec.log(*args, **kw)
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self._rec, name)
+
+
+def test_a_waiter_never_sees_a_list_half_handled():
+    """The demo reads a laser's named landmark once the dashboard counts its
+    list: the count and the landmark must change together (a race here made
+    the demo's landmark score vary from run to run)."""
+    from dtem.mesh.transport import MemoryBus
+
+    bus = MemoryBus()
+    tp = bus.transport()
+    dash = Dashboard(tp, "race", _SlowRecording("race"), modalities=["laser"], poll=60.0)
+    dash.start()
+    pub = tp.publisher(keys.activity("race", "laser"))
+    seen: list[str | None] = []
+    try:
+        for n, label in enumerate(["door", "desk", "lab"], start=1):
+            entry = w.HypothesisEntry(id=0, seq_id=0, activity=0.9, landmark=label)
+            lst = w.ActivityList(modality="laser", seq=n - 1, t=float(n), receptors=1,
+                                 hypotheses=[entry])  # fmt: skip
+            pub.put(w.encode(lst))
+            # poll as the demo does, as soon as the count allows it
+            while not dash.wait_for(lambda d, n=n: d.mods["laser"].lists >= n, 0.0):
+                pass
+            seen.append(dash.mods["laser"].landmark)
+    finally:
+        dash.stop()
+    assert seen == ["door", "desk", "lab"]

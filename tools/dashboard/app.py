@@ -126,8 +126,10 @@ class Dashboard:
             except queue.Empty:
                 item = None
             if item is not None:
-                self._safe(self._handle, item)
+                # handled under the lock: a waiter's predicate never sees a
+                # message half applied (a list counted, its landmark not yet set)
                 with self._seen_cond:
+                    self._safe(self._handle, item)
                     self._seen_cond.notify_all()
             now = time.monotonic()
             if now - last_poll >= self.poll:
@@ -141,7 +143,8 @@ class Dashboard:
                 item = self._q.get_nowait()
             except queue.Empty:
                 return
-            self._safe(self._handle, item)
+            with self._seen_cond:
+                self._safe(self._handle, item)
 
     def _safe(self, fn: Any, *args: Any, **kw: Any) -> None:
         try:
