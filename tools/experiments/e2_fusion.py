@@ -37,6 +37,7 @@ CONFIGS: list[list[str]] = [
 ]
 ROOMS = ("A", "B", "C", "D")
 ROOM_RADIUS = 1.5
+RAW_MIN_AGE = 30.0  # s: a scan is on a later visit of its room past this
 
 
 def room_accuracy(sim: Any, run: Run, modality: str) -> dict[str, Any]:
@@ -57,13 +58,18 @@ def room_accuracy(sim: Any, run: Run, modality: str) -> dict[str, Any]:
     where = sim.poses[event_scan_indices(sim.t, events)] if events else sim.poses[:0]
     conf = {r: dict.fromkeys(ROOMS, 0) for r in ROOMS}
     right = total = 0
+    later = [0, 0]  # right, total: in a room seen before (as raw_matching counts)
+    first_in: dict[int, float] = {}  # room -> time of the first event in it
     for e, pose in zip(events, where, strict=True):
+        q_here = room_of(pose)
+        if q_here >= 0:
+            first_in.setdefault(q_here, e.t)
         if not e.hypotheses:
             continue
         top = e.hypotheses[0]
         if top.pose is None or not e.t - events[int(created[top.id])].t > MIN_AGE:
             continue
-        q = room_of(pose)
+        q = q_here
         if q < 0:
             continue
         a = room_of(top.pose)
@@ -71,8 +77,44 @@ def room_accuracy(sim: Any, run: Run, modality: str) -> dict[str, Any]:
         if a >= 0:
             conf[ROOMS[q]][ROOMS[a]] += 1
         right += a == q
+        if e.t - first_in[q] > RAW_MIN_AGE:
+            later[0] += a == q
+            later[1] += 1
     return {"answers_in_rooms": total, "room_accuracy": right / total if total else None,
-            "confusion": conf}  # fmt: skip
+            "room_accuracy_later_visits": later[0] / later[1] if later[1] else None,
+            "answers_on_later_visits": later[1], "confusion": conf}  # fmt: skip
+
+
+def raw_matching(sim: Any, window: int = 8, min_age: float = RAW_MIN_AGE) -> dict[str, Any]:
+    """What the raw samples allow: room accuracy of matching each scan taken in
+    a room, on a later visit (its room seen more than ``min_age`` s before),
+    to its nearest older scan in a room, by the laser's ranges, the sonar's,
+    both (each scaled by its range limit), and both over the last ``window``
+    steps (sequence matching). A yardstick for the fused answers, not a
+    method of dtem: it reads every old sample and the rooms' poses."""
+    steps = list(sim.steps(["laser", "sonar"]))
+    t = np.array([s[0] for s in steps])
+    centres = np.array([sim.world.places[r] for r in ROOMS])
+    d = np.hypot(*(sim.poses[:, None, :2] - centres[None]).transpose(2, 0, 1))
+    rooms = np.where(d.min(axis=1) <= ROOM_RADIUS, d.argmin(axis=1), -1)
+    laser = np.array([s[1]["laser"] for s in steps], dtype=np.float64)
+    sonar = np.array([s[1]["sonar"] for s in steps], dtype=np.float64)
+    both = np.hstack([laser / laser.max(), sonar / sonar.max()])
+    out: dict[str, Any] = {}
+    for name, x, w in (("laser", laser, 1), ("sonar", sonar, 1), ("both", both, 1),
+                       (f"both, sequence of {window}", both, window)):  # fmt: skip
+        right = total = 0
+        for i in np.flatnonzero(rooms >= 0):
+            old = np.flatnonzero((t < t[i] - min_age) & (rooms >= 0))
+            old = old[old >= w - 1] if i >= w - 1 else old[:0]
+            if not (rooms[old] == rooms[i]).any():
+                continue  # a first visit: no right answer exists
+            dist = sum(np.linalg.norm(x[old - k] - x[i - k], axis=1) for k in range(w))
+            total += 1
+            right += int(rooms[old[np.argmin(dist)]] == rooms[i])
+        out[name] = round(right / total, 3) if total else None
+    out["scans"] = total
+    return out
 
 
 def run(
@@ -104,7 +146,8 @@ def run(
             baselines = {k: sc[k].summary() for k in ("nearest-neighbour", "sequence-10")}
         rows.append(row)
     res: dict[str, Any] = {"world": "aliased", "duration_s": dur, "steps": len(sim),
-                           "runs": rows, "baselines_on_laser_scans": baselines}  # fmt: skip
+                           "runs": rows, "baselines_on_laser_scans": baselines,
+                           "raw_matching_rooms": raw_matching(sim)}  # fmt: skip
     if out is not None:
         res["plots"] = [_plot(res, out)]
     return res
