@@ -149,16 +149,20 @@ class MapperNode:
             ("progress", keys.progress(m, mod)),
             ("maps", self._key_maps),
         ):
-            # activity lists are what other nodes wait for: never held for batching,
-            # never dropped (a peer fuses them; dropped, 4-5 % went missing at
-            # 10 000 samples/s). What only watchers read is droppable: one that
+            # activity lists are what other nodes wait for: never dropped (a peer
+            # fuses them; dropped, 4-5 % went missing at 10 000 samples/s), but not
+            # express either: Zenoh batches a list only while the link is busy, and
+            # an express put is a write of its own, ~25 µs of this thread's time
+            # with two subscribers, against ~2 µs (docs/reliability.md, "The
+            # soak"). Progress stays express: it is what a lock-step feeder waits
+            # for between steps. What only watchers read is droppable: one that
             # stops reading then loses some, rather than block this thread and
             # have Zenoh close the transport to it, with the samples in flight
             # on it if it is the feeder (docs/reliability.md, "Samples lost in
             # transit"). Snapshots must get through.
             self._pubs[name] = self.tp.publisher(
                 key,
-                express=name in ("activity", "progress"),
+                express=name in ("progress",),
                 droppable=name in ("events", "prediction", "progress"),
             )
         enq = self._q.put
