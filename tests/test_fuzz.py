@@ -49,6 +49,38 @@ def test_decoder_gives_a_typed_error_or_a_correct_result(name: str) -> None:
 
 
 # ----------------------------------------------------------------- kept cases
+_PLAIN_LIST = msgpack.unpackb(
+    w.encode(
+        w.ActivityList(
+            modality="b", zid="zb", seq=4, t=1.5, receptors=9, continuity=0.1,
+            hypotheses=[
+                w.HypothesisEntry(id=3, seq_id=1, activity=0.25, confidence=0.5, sensors=2,
+                                  pose=(1.0, 2.0, 0.5), label="door"),
+                w.HypothesisEntry(id=8, seq_id=0, activity=0.5, landmark="hall",
+                                  landmark_weight=0.5),
+            ],
+        )
+    )
+)  # fmt: skip
+
+
+@settings(max_examples=300, deadline=None, database=None, suppress_health_check=list(HealthCheck))
+@given(fuzz.mutated_doc(_PLAIN_LIST))
+def test_the_activity_list_fast_path_never_accepts_what_validation_refuses(raw: object) -> None:
+    """A node decodes its peers' lists with ``plain_list`` (no pydantic): on a
+    hostile edit it gives up (full validation decides) or gives what full
+    validation gives."""
+    if not isinstance(raw, dict):
+        return
+    plain = w.plain_list(raw)
+    try:
+        full = w.remote_list(w.ActivityList.model_validate(raw))
+    except Exception:
+        assert plain is None
+        return
+    assert plain is None or plain == full
+
+
 def test_a_length_field_of_2_31_does_not_allocate() -> None:
     """An array header claiming 2**31 elements (16 GB of float64) with a few
     bytes of data: refused, and the decoder allocates nothing of that size."""

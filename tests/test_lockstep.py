@@ -11,8 +11,7 @@ from dtem.mesh.node.sync import Received, Remote, count_list, ready, take_lists
 
 
 def _list(mod: str, seq: int, t: float) -> Remote:
-    msg = w.ActivityList(modality=mod, zid="z" + mod, seq=seq, t=t, receptors=1, hypotheses=[])
-    return Remote(msg, None)
+    return Remote(w.RemoteList(mod, "z" + mod, seq, t, 1, 0.0, ()), None)
 
 
 def test_an_input_waits_for_the_named_counts_of_the_other_modalities() -> None:

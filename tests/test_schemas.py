@@ -139,6 +139,8 @@ def test_activity_list_naming_an_unknown_receptor():
     with pytest.raises(w.UnknownReceptorError) as info:
         w.decode(raw, (w.ActivityList,))
     assert info.value.reason == "unknown_receptor"
+    with pytest.raises(w.UnknownReceptorError):  # the node's fast path: the same error
+        w.decode_list(raw)
 
 
 def test_samples_batch_round_trip_and_rejections():
@@ -269,6 +271,115 @@ def test_plain_samples_take_the_fast_path() -> None:
     nan["x"]["data"] = np.full(90, np.nan).tobytes()
     with pytest.raises(InvalidSampleError):
         w.decode_input(msgpack.packb(nan), (w.Sample,))
+
+
+def _list_variants() -> list[dict[str, object]]:
+    """Unpacked activity lists: the plain case, as a node packs it, and ways of leaving it."""
+    entry: dict[str, object] = {
+        "id": 3, "seq_id": 1, "activity": 0.25, "confidence": 0.5, "verified": False,
+        "offset": None, "sensors": 2, "pose": [1.0, 2.0, 0.5], "label": None,
+        "landmark": None, "landmark_weight": None,
+    }  # fmt: skip
+    base: dict[str, object] = {
+        "v": w.SCHEMA_VERSION, "type": "activity", "modality": "b", "zid": "zb", "seq": 4,
+        "t": 1.5, "receptors": 9, "continuity": 0.1, "hypotheses": [entry, {**entry, "id": 8}],
+    }  # fmt: skip
+    short = {"id": 1, "seq_id": 0, "activity": 0.5}  # an older sender's entry: the defaults
+    out = [
+        base,
+        {**base, "hypotheses": []},
+        {k: v for k, v in base.items() if k not in ("zid", "continuity")},
+        {**base, "hypotheses": [short]},
+        {**base, "hypotheses": [{**entry, "pose": [1.0, float("nan"), 0.0]}]},
+    ]
+    for change in [
+        {"modality": ""},
+        {"modality": 3},
+        {"zid": None},
+        {"seq": -1},
+        {"seq": True},
+        {"seq": 4.0},
+        {"t": 2},  # int time: full validation accepts it
+        {"t": float("nan")},
+        {"t": "1.5"},
+        {"receptors": -1},
+        {"receptors": 8},  # entry 8 names an unknown receptor
+        {"continuity": float("inf")},
+        {"continuity": 1},
+        {"hypotheses": None},
+        {"hypotheses": [short] * 257},
+        {"extra": 1},
+    ]:
+        out.append({**base, **change})
+    for change in [
+        {"id": -1},
+        {"id": 9},
+        {"id": 2.0},
+        {"id": False},
+        {"seq_id": -2},
+        {"activity": 1},
+        {"activity": float("inf")},
+        {"confidence": 1.5},
+        {"confidence": -0.1},
+        {"confidence": float("nan")},
+        {"confidence": 1},
+        {"verified": 1},
+        {"verified": "yes"},
+        {"offset": [0.1, 0.2]},
+        {"offset": [0, 0, 0]},
+        {"pose": "here"},
+        {"sensors": 0},
+        {"sensors": 2.0},
+        {"label": "door"},
+        {"label": ""},
+        {"label": "a\nb"},
+        {"label": "x" * 300},
+        {"label": 5},
+        {"landmark": "hall"},
+        {"landmark": "\t"},
+        {"landmark_weight": 0.5},
+        {"landmark_weight": float("nan")},
+        {"landmark_weight": 1},
+        {"more": 1},
+    ]:
+        out.append({**base, "hypotheses": [{**entry, **change}]})
+    out.append({**base, "hypotheses": [{k: v for k, v in entry.items() if k != "activity"}]})
+    out.append({**base, "hypotheses": [[3, 1, 0.25]]})
+    return out
+
+
+@pytest.mark.parametrize("raw", _list_variants())
+def test_plain_list_path_agrees_with_full_validation(raw: dict[str, object]) -> None:
+    """The fast path for activity lists accepts only what full validation
+    accepts, and gives the same record; everything else takes the full path."""
+    plain = w.plain_list(raw)
+    try:
+        full = w.remote_list(w.ActivityList.model_validate(raw))
+    except Exception:
+        assert plain is None
+        return
+    if plain is None:
+        return  # not the plain case: decoded by full validation
+    assert plain == full
+    assert [type(v) for v in plain] == [type(v) for v in full]
+
+
+def test_plain_lists_take_the_fast_path_and_others_full_validation() -> None:
+    h = w.HypothesisEntry(id=2, seq_id=0, activity=0.5, label="door", pose=(1.0, 2.0, 3.0))
+    lst = w.ActivityList(modality="b", zid="zb", seq=3, t=2.0, receptors=4, hypotheses=[h])
+    raw = msgpack.unpackb(w.encode(lst))
+    assert w.plain_list(raw) is not None
+    got = w.decode_list(w.encode(lst))
+    assert got == w.remote_list(lst)
+    assert got.labels == ((2, "door"),) and got.hypotheses == ((2, 0, 0.5, 1),)
+    raw["t"] = 2  # not plain: full validation, the same record
+    assert w.plain_list(raw) is None
+    assert w.decode_list(msgpack.packb(raw)) == w.remote_list(lst)
+    raw["hypotheses"][0]["label"] = "a\x1b[2J"
+    with pytest.raises(w.InvalidLabelError):
+        w.decode_list(msgpack.packb(raw))
+    with pytest.raises(w.WrongTypeError):
+        w.decode_list(w.encode(w.Event(t=1.0, cls=0, similarity=0.5)))
 
 
 def test_one_snapshot_format_name_and_old_headers_still_read():

@@ -28,7 +28,19 @@ Errors raised here::
 
 from __future__ import annotations
 
-from .codec import SampleRow, decode, decode_input, encode, pack, peek_seq, plain_sample
+from .codec import (
+    RemoteList,
+    SampleRow,
+    decode,
+    decode_input,
+    decode_list,
+    encode,
+    pack,
+    peek_seq,
+    plain_list,
+    plain_sample,
+    remote_list,
+)
 from .errors import (
     DecodeError,
     InvalidLabelError,
@@ -80,6 +92,7 @@ __all__ = [
     "PayloadTooLargeError",
     "Prediction",
     "Progress",
+    "RemoteList",
     "Sample",
     "SampleRow",
     "Samples",
@@ -95,10 +108,13 @@ __all__ = [
     "check_label",
     "decode",
     "decode_input",
+    "decode_list",
     "encode",
     "json_schemas",
     "pack",
     "peek_seq",
+    "plain_list",
     "plain_sample",
+    "remote_list",
     "write_json_schemas",
 ]

@@ -14,7 +14,7 @@ import numpy.typing as npt
 from pydantic import ValidationError
 
 from dtem.core.errors import InputError
-from dtem.core.types import Pose
+from dtem.core.types import Pose, RemoteHypothesis
 
 from .errors import (
     DecodeError,
@@ -23,16 +23,29 @@ from .errors import (
     SchemaVersionError,
     WrongTypeError,
 )
-from .messages import MAX_PAYLOAD, MESSAGE_TYPES, SCHEMA_VERSION, Message, Sample
+from .fields import check_label
+from .messages import (
+    MAX_PAYLOAD,
+    MESSAGE_TYPES,
+    SCHEMA_VERSION,
+    ActivityList,
+    HypothesisEntry,
+    Message,
+    Sample,
+)
 
 __all__ = [
+    "RemoteList",
     "SampleRow",
     "decode",
     "decode_input",
+    "decode_list",
     "encode",
     "pack",
     "peek_seq",
+    "plain_list",
     "plain_sample",
+    "remote_list",
 ]
 
 M = TypeVar("M", bound=Message)
@@ -113,6 +126,125 @@ def plain_sample(raw: dict[str, Any]) -> SampleRow | None:
     return SampleRow(t, arr, pose, seq)
 
 
+_LIST_ORDER = ("v", "type", *(k for k in ActivityList.model_fields if k not in ("v", "type")))
+_ENTRY_ORDER = tuple(HypothesisEntry.model_fields)
+_MAX_ENTRIES = 256  # ActivityList.hypotheses' max_length
+
+
+class RemoteList(NamedTuple):
+    """A validated activity list as a plain record: what a node fuses from a
+    peer's list (its entries as the learner takes them) and the landmark
+    labels the entries carry; from :func:`plain_list` or :func:`remote_list`."""
+
+    modality: str
+    zid: str
+    seq: int
+    t: float
+    receptors: int
+    continuity: float
+    hypotheses: tuple[RemoteHypothesis, ...]
+    labels: tuple[tuple[int, str], ...] = ()
+    """``(receptor id, label)`` of the entries that carry a ``label``."""
+
+
+def remote_list(msg: ActivityList) -> RemoteList:
+    """``msg`` as a :class:`RemoteList`."""
+    return RemoteList(
+        msg.modality,
+        msg.zid,
+        msg.seq,
+        msg.t,
+        msg.receptors,
+        msg.continuity,
+        tuple(RemoteHypothesis(h.id, h.seq_id, h.activity, h.sensors) for h in msg.hypotheses),
+        tuple((h.id, h.label) for h in msg.hypotheses if h.label is not None),
+    )
+
+
+def _pose_or_none(p: object) -> bool:
+    # a pose may hold NaN (Pose's floats allow it); msgpack gives a list
+    return p is None or (type(p) is list and len(p) == 3 and all(type(c) is float for c in p))
+
+
+def _label_or_none(label: object) -> bool:
+    if label is None:
+        return True
+    if type(label) is not str:
+        return False
+    try:
+        check_label(label)
+    except InputError:
+        return False
+    return True
+
+
+def plain_list(raw: dict[str, Any]) -> RemoteList | None:
+    """The list in ``raw`` (an unpacked ``activity`` message) as a
+    :class:`RemoteList`, when it is the plain case a node sends (:func:`pack`:
+    every field present, in declaration order, each of exactly its type).
+    Checked without pydantic, which costs ~7 µs a list, and a node takes one
+    per event of each peer (some 5 000/s at 10 000 samples/s a node).
+
+    None for anything else, which then goes through full validation and is
+    accepted or rejected there with its reason (an entry naming a receptor
+    past ``receptors`` too: ``unknown_receptor``). It never accepts what full
+    validation rejects (tests/test_schemas.py and tests/test_fuzz.py compare
+    the two).
+    """
+    if tuple(raw) != _LIST_ORDER:
+        return None
+    v, kind, mod, zid, seq, t, receptors, continuity, entries = raw.values()
+    if (
+        type(v) is not int
+        or v != SCHEMA_VERSION
+        or kind != ActivityList.TYPE
+        or type(mod) is not str
+        or not mod
+        or type(zid) is not str
+        or type(seq) is not int
+        or seq < 0
+        or type(t) is not float
+        or not math.isfinite(t)
+        or type(receptors) is not int
+        or receptors < 0
+        or type(continuity) is not float
+        or not math.isfinite(continuity)
+        or type(entries) is not list
+        or len(entries) > _MAX_ENTRIES
+    ):
+        return None
+    hyps: list[RemoteHypothesis] = []
+    labels: list[tuple[int, str]] = []
+    for e in entries:
+        if type(e) is not dict or tuple(e) != _ENTRY_ORDER:
+            return None
+        rid, seq_id, act, conf, verified, offset, sensors, pose, label, landmark, weight = (
+            e.values()
+        )
+        if (
+            type(rid) is not int
+            or not 0 <= rid < receptors
+            or type(seq_id) is not int
+            or seq_id < 0
+            or type(act) is not float
+            or not math.isfinite(act)
+            or (conf is not None and (type(conf) is not float or not 0.0 <= conf <= 1.0))
+            or type(verified) is not bool
+            or type(sensors) is not int
+            or sensors < 1
+            or (weight is not None and (type(weight) is not float or not math.isfinite(weight)))
+            or not _pose_or_none(offset)
+            or not _pose_or_none(pose)
+            or not _label_or_none(label)
+            or not _label_or_none(landmark)
+        ):
+            return None
+        hyps.append(RemoteHypothesis(rid, seq_id, act, sensors))
+        if label is not None:
+            labels.append((rid, label))
+    return RemoteList(mod, zid, seq, t, receptors, continuity, tuple(hyps), tuple(labels))
+
+
 def _unpack(
     payload: bytes | bytearray | memoryview,
     expect: tuple[type[M], ...] | None,
@@ -180,6 +312,19 @@ def decode_input(
         if row is not None:
             return row
     return _validate(cls, raw)  # type: ignore[return-value]
+
+
+def decode_list(
+    payload: bytes | bytearray | memoryview, *, max_size: int | None = MAX_PAYLOAD
+) -> RemoteList:
+    """An ``activity`` message as a :class:`RemoteList`: :func:`plain_list` when
+    it is the plain case, else :func:`decode` (and its errors). What a node
+    does with every list of its peers."""
+    cls, raw = _unpack(payload, (ActivityList,), max_size)
+    lst = plain_list(raw)
+    if lst is not None:
+        return lst
+    return remote_list(_validate(cls, raw))  # type: ignore[arg-type]
 
 
 def peek_seq(

@@ -33,11 +33,10 @@ def receptor_labels(lrn: LearnerLike, labels: dict[str, int]) -> dict[int, str]:
     }
 
 
-def note_remote_labels(remote_labels: RemoteLabels, msg: w.ActivityList) -> None:
+def note_remote_labels(remote_labels: RemoteLabels, msg: w.RemoteList) -> None:
     """Remember the labels another modality's list gives its receptors."""
-    for h in msg.hypotheses:
-        if h.label is not None:
-            remote_labels.setdefault(msg.modality, {})[h.id] = h.label
+    for rid, label in msg.labels:
+        remote_labels.setdefault(msg.modality, {})[rid] = label
 
 
 def landmark_of(

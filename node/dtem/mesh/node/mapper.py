@@ -43,7 +43,7 @@ from typing import Any
 from dtem import wire as w
 from dtem.core import Learner, Params
 from dtem.core.errors import InputError, SnapshotError, TimeOrderError
-from dtem.core.types import Prediction, RemoteHypothesis, Update
+from dtem.core.types import Prediction, Update
 
 from .. import keys
 from ..transport import Closeable, Incoming, IncomingQuery, Publisher, Transport
@@ -369,7 +369,7 @@ class MapperNode:
         if s.delete:
             return
         try:
-            msg = w.decode(s.payload, (w.ActivityList,), max_size=self.cfg.max_payload)
+            msg = w.decode_list(s.payload, max_size=self.cfg.max_payload)
             if (
                 msg.modality == self.cfg.modality
                 or keys.activity(self.cfg.mesh, msg.modality) != s.key
@@ -416,12 +416,9 @@ class MapperNode:
         carrying ``counts`` (None: not lock-step), in ``(t, modality)`` order."""
         batch, self._synced = sync.take_lists(self._remote, counts, self._synced, idle=idle)
         for r in batch:
-            entries = [
-                RemoteHypothesis(h.id, h.seq_id, h.activity, h.sensors) for h in r.msg.hypotheses
-            ]
             t = r.msg.t if self.cfg.clock == "source" else r.t_receipt
             try:
-                self.learner.feed_remote(r.msg.modality, entries, t)
+                self.learner.feed_remote(r.msg.modality, r.msg.hypotheses, t)
             except InputError as exc:
                 self._reject(exc.reason, str(exc), keys.activity(self.cfg.mesh, r.msg.modality))
 

@@ -27,7 +27,7 @@ Received = dict[str, tuple[str, int]]
 class Remote:
     """A buffered activity list, with the node's stream time at its receipt."""
 
-    msg: w.ActivityList
+    msg: w.RemoteList
     t_receipt: float | None
 
 
