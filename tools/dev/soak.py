@@ -26,9 +26,10 @@ It prints one JSON document on stdout (progress on stderr):
 - per modality and minute: p50 / p99 / max latency from a sample's due time
   to the activity list its event caused (the feeder subscribes to the nodes'
   activity keys and matches a list to its sample by the stream time ``t``,
-  unique per sample; its receipt time is taken in the feeder's own Zenoh
-  callback, so it carries at most the feeder's own sending burst of GIL
-  wait), and how many samples caused a list;
+  unique per sample; its receipt time is when the feeder's loop takes it
+  from Zenoh's channel, so it carries at most one turn of that loop, 2 ms and
+  a batch's puts, 10 ms while it waits for the nodes to drain), and how many
+  samples caused a list;
 - the feeder's achieved rate and how far it fell behind its schedule, and
   the load average of the machine at the start and the end.
 
@@ -134,6 +135,7 @@ def _feeder(cfg: dict[str, Any]) -> int:
     every sample's activity list, wait for the nodes, print a JSON report."""
     import msgpack
     import numpy as np
+    import zenoh
     from dtem.tools.publish import log_steps
 
     from dtem import wire as w
@@ -181,11 +183,14 @@ def _feeder(cfg: dict[str, Any]) -> int:
     ready.wait_ready(storage=True, timeout=120)
     ready.close()
     pubs = {m: tp.publisher(keys.samples(mesh, m)) for m in mods}
-    lists: queue.SimpleQueue[tuple[bytes, float]] = queue.SimpleQueue()
-    subs = [
-        tp.subscribe(keys.activity(mesh, m), lambda s: lists.put((s.payload, time.monotonic())))
-        for m in mods
-    ]
+    # the nodes' lists wait in Zenoh's own channel and this loop takes them, rather
+    # than a Python callback per list (~9 µs of CPU each on a Zenoh thread, 10 000
+    # lists/s on the cores the nodes share): a list's receipt time is when the
+    # loop takes it, at most one loop turn (≤ 2 ms plus a batch's puts) late
+    watch: Any = tp.session.declare_subscriber(
+        keys.activity_all(mesh), zenoh.handlers.FifoChannel(1 << 16)
+    )
+    subs: list[Any] = []
     progress: dict[str, int] = {}
     accounted: dict[str, int] = {}  # samples learned or counted as rejected or lost
 
@@ -218,12 +223,9 @@ def _feeder(cfg: dict[str, Any]) -> int:
                 done[m][minute] = _percentiles(lat[m].pop(minute))
 
     def take_lists(t0: float) -> None:
-        while True:
-            try:
-                payload, at = lists.get_nowait()
-            except queue.Empty:
-                return
-            raw = msgpack.unpackb(payload)
+        while (smp := watch.try_recv()) is not None:
+            at = time.monotonic()
+            raw = msgpack.unpackb(smp.payload.to_bytes())
             m, t = raw.get("modality"), raw.get("t")
             due = due_at.get(t) if isinstance(t, float) else None
             if m not in lat:
@@ -234,6 +236,7 @@ def _feeder(cfg: dict[str, Any]) -> int:
             lat[m].setdefault(int((due - t0) // 60), array("d")).append(at - due)
 
     print(json.dumps({"ready": time.time()}), flush=True)
+    cpu0 = time.process_time()
     seconds = float(cfg["seconds"])
     total = int(seconds * rate)
     t0 = time.monotonic()
@@ -270,13 +273,14 @@ def _feeder(cfg: dict[str, Any]) -> int:
 
     while time.monotonic() < deadline and not drained():
         take_lists(t0)
-        time.sleep(0.05)
+        time.sleep(0.01)
     drain_s = time.monotonic() - t0 - elapsed
     time.sleep(0.5)  # the lists of the last samples
     take_lists(t0)
     close_minutes(1 << 30)
     for h in subs:
         h.close()
+    watch.undeclare()
     for p in pubs.values():
         p.close()
     tp.close()
@@ -292,6 +296,7 @@ def _feeder(cfg: dict[str, Any]) -> int:
         "drain_s": round(drain_s, 3),
         "latency": {m: {str(i): v for i, v in sorted(done[m].items())} for m in mods},
         "lists_unmatched": unmatched,
+        "cpu_s": round(time.process_time() - cpu0, 1),
     }
     print(json.dumps({"report": report}), flush=True)
     return 0
@@ -544,7 +549,11 @@ def run_soak(
             "rss_end_mb": series[-1][1] if series else None,
             "rss_max_mb": max(mb for _, mb in series) if series else None,
             "rss_slope_mb_per_min": _round(slope_mb_per_min(series, after), 3),
-            "cpu_s": None if c0 is None or c1 is None else round(c1 - c0, 1),
+            "cpu_s": report.get("cpu_s")  # the feeder's own count: it has ended
+            if n == "feeder"
+            else None
+            if c0 is None or c1 is None
+            else round(c1 - c0, 1),
             "rss_series": series,
             "exit_code": codes.get(n),
         }
