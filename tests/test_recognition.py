@@ -14,7 +14,7 @@ from dtem.core.params import RecognitionParams
 from dtem.core.recognition import Match, Recognizer, match_scans, scan_points, thin_points
 from dtem.core.recognition.free_space import conflicts, horizon, seen_through
 from dtem.core.recognition.keyframes import KeyframeStore, descriptor
-from dtem.core.recognition.recognizer import confidence, evidence
+from dtem.core.recognition.recognizer import confidence, evidence, scored
 
 DATA = (Path(__file__).resolve().parents[1] / ".." / "shared" / "data").resolve()
 SEATTLE = DATA / "carmen" / "seattle-corrected.log.gz"
@@ -124,6 +124,13 @@ def test_a_wrong_alignment_conflicts_and_a_right_one_does_not() -> None:
     m = Match(80, 100, 90, 0.5, 0.2, 0.1)
     assert evidence(m, 3.0, math.pi / 4, 30) == 50
     assert evidence(m, 3.0, math.pi / 4, 200) == 0  # never below nothing
+    # each conflict costs free_space_weight inliers (change 10)
+    laid = right._replace(inliers=10_000, overlap=10_000, dy=right.dy - 1.5)
+    by_weight = {
+        w: scored(laid, pb, hb, pa, ha, RecognitionParams(free_space_weight=w, place_radius=50.0))
+        for w in (0.0, 1.0, 3.0)
+    }
+    assert by_weight == {0.0: 10_000, 1.0: 10_000 - wrong, 3.0: 10_000 - 3 * wrong}
 
 
 def test_thinning_keeps_about_one_point_per_spacing() -> None:

@@ -115,6 +115,13 @@ class RecognitionParams(_Frozen):
         description="structure of one scan that the other saw through by more than this "
         "(m) counts against a match (change 9); None: free space not used",
     )
+    free_space_weight: float = Field(
+        3.0,
+        ge=0.0,
+        le=100.0,
+        description="inliers a conflict costs: a decimetre seen through outweighs this many "
+        "decimetres matched (change 9)",
+    )
     place_radius: float = Field(
         3.0, gt=0.0, description="a scan aligned further (m) from a keyframe is not at its place"
     )

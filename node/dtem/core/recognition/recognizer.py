@@ -93,12 +93,12 @@ OFF_PLACE = 0.25
 """What is left of a match's evidence when the scan lies outside the place."""
 
 
-def evidence(m: Match, radius: float, heading: float, conflicting: int = 0) -> int:
-    """Matched structure, counted from both sides, less the ``conflicting``
-    structure (:func:`.free_space.conflicts`); a quarter of it where the
-    alignment puts the scan further than ``radius`` metres or ``heading``
+def evidence(m: Match, radius: float, heading: float, against: float = 0.0) -> int:
+    """Matched structure, counted from both sides, less ``against`` (the
+    weighted conflicts, :func:`.free_space.conflicts`); a quarter of it where
+    the alignment puts the scan further than ``radius`` metres or ``heading``
     radians from the keyframe (a neighbouring place, not this one)."""
-    e = max(0, min(m.inliers, m.overlap) - conflicting)
+    e = max(0, int(min(m.inliers, m.overlap) - against))
     if math.hypot(m.dx, m.dy) > radius or abs(m.dtheta) > heading:
         return int(e * OFF_PLACE)
     return e
@@ -110,10 +110,11 @@ def scored(
 ) -> int:  # fmt: skip
     """The :func:`evidence` of match ``m`` between thinned ``query`` and
     ``target`` points, with the free-space conflicts that ``p`` asks for
-    (their beams' :func:`.free_space.horizon`)."""
-    against = 0
+    (their beams' :func:`.free_space.horizon`), each worth
+    ``p.free_space_weight`` inliers."""
+    against = 0.0
     if p.free_space_margin is not None:
-        against = conflicts(
+        against = p.free_space_weight * conflicts(
             query, query_horizon, target, target_horizon, (m.dx, m.dy, m.dtheta),
             p.angle_min, p.angle_max, p.free_space_margin,
         )  # fmt: skip
