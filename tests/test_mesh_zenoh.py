@@ -226,3 +226,40 @@ def test_bad_input_rejected_counted_map_unchanged(mesh, freiburg_scans, params_f
     log = mesh.log_of(node)
     for reason in want:
         assert f"({reason}," in log
+
+
+@pytest.mark.parametrize("kind", ["memory", "zenoh"])
+def test_an_inbox_takes_what_other_transports_publish_never_its_own(kind, new_port) -> None:
+    """A node takes its peers' lists from an inbox on its own thread; its own
+    lists, published on a key the inbox matches, must never land there (a full
+    inbox would block the very put that should have been drained)."""
+    from dtem.mesh.session import loopback_options, open_session
+    from dtem.mesh.transport import MemoryBus, ZenohTransport
+
+    if kind == "memory":
+        bus = MemoryBus()
+        mine, other = bus.transport(), bus.transport()
+    else:
+        port = new_port()
+        mine = ZenohTransport(open_session(loopback_options(port, listen=True)))
+        other = ZenohTransport(open_session(loopback_options(port)))
+    try:
+        box = mine.inbox("t/*/activity", 4)
+        own, theirs = mine.publisher("t/a/activity"), other.publisher("t/b/activity")
+        got: list[tuple[str, bytes]] = []
+        deadline = time.monotonic() + 20.0
+        n = 0
+        while len(got) < 3 and time.monotonic() < deadline:
+            own.put(b"own")  # delivered at once if it were delivered at all
+            got += [(s.key, s.payload) for s in box.take(100)]
+            theirs.put(b"%d" % n)  # before the subscription is known, this may be lost
+            n += 1
+            time.sleep(0.01)
+            got += [(s.key, s.payload) for s in box.take(100)]
+        assert len(got) >= 3, got
+        assert all(key == "t/b/activity" and payload != b"own" for key, payload in got), got
+        assert [int(p) for _, p in got] == sorted(int(p) for _, p in got)  # in order
+        box.close()
+    finally:
+        mine.close()
+        other.close()

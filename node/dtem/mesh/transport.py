@@ -17,6 +17,7 @@ import zenoh
 
 __all__ = [
     "Closeable",
+    "Inbox",
     "Incoming",
     "IncomingQuery",
     "MemoryBus",
@@ -60,6 +61,17 @@ class IncomingQuery(Protocol):
     def finish(self) -> None: ...
 
 
+class Inbox(Protocol):
+    """A subscription read by its owner's thread (:meth:`Transport.inbox`)."""
+
+    def take(self, limit: int) -> list[Incoming]:
+        """What arrived since the last call, in arrival order, at most ``limit``
+        messages (never blocks)."""
+        ...
+
+    def close(self) -> None: ...
+
+
 class Publisher(Protocol):
     def put(self, payload: bytes) -> None: ...
     @property
@@ -85,6 +97,15 @@ class Transport(Protocol):
 
     def put(self, key: str, payload: bytes) -> None: ...
     def subscribe(self, key_expr: str, callback: Callable[[Incoming], None]) -> Closeable: ...
+    def inbox(self, key_expr: str, capacity: int) -> Inbox:
+        """Subscribe without a callback to what *other* transports publish (this
+        one's own puts never arrive: its owner could not take them while it
+        waits in a put on a full inbox): it waits, at most ``capacity``
+        messages (beyond, the link waits, as for a slow reader), until the
+        owner's :meth:`Inbox.take`. For a stream its reader takes when it is
+        ready anyway: no Python call on a transport thread per message."""
+        ...
+
     def serve(
         self, key_expr: str, callback: Callable[[IncomingQuery], None], *, complete: bool = False
     ) -> Closeable: ...
@@ -143,6 +164,22 @@ class _ZPublisher:
         self._pub.undeclare()
 
 
+class _ZInbox:
+    def __init__(self, sub: zenoh.Subscriber[Any]) -> None:
+        self._sub: Any = sub
+
+    def take(self, limit: int) -> list[Incoming]:
+        out: list[Incoming] = []
+        while len(out) < limit and (s := self._sub.try_recv()) is not None:
+            out.append(
+                Incoming(str(s.key_expr), s.payload.to_bytes(), s.kind == zenoh.SampleKind.DELETE)
+            )
+        return out
+
+    def close(self) -> None:
+        self._sub.undeclare()
+
+
 class _Undeclare:
     def __init__(self, obj: zenoh.Subscriber[None] | zenoh.Queryable[None]) -> None:
         self._obj: Any = obj
@@ -191,6 +228,17 @@ class ZenohTransport:
         # (indirect=False): one thread hop less per sample
         handler = zenoh.handlers.Callback(on_sample, indirect=False)
         return _Undeclare(self.session.declare_subscriber(key_expr, handler))
+
+    def inbox(self, key_expr: str, capacity: int) -> Inbox:
+        # Zenoh's channel: a Python callback per message costs ~7 µs of CPU on
+        # Zenoh's thread (the GIL, the call), a channel ~2 µs (measured on loopback)
+        return _ZInbox(
+            self.session.declare_subscriber(
+                key_expr,
+                zenoh.handlers.FifoChannel(capacity),
+                allowed_origin=zenoh.Locality.REMOTE,
+            )
+        )
 
     def serve(
         self, key_expr: str, callback: Callable[[IncomingQuery], None], *, complete: bool = False
@@ -274,6 +322,7 @@ class MemoryBus:
     def __init__(self) -> None:
         self._lock = threading.RLock()
         self._subs: list[tuple[str, Callable[[Incoming], None]]] = []
+        self._inboxes: list[tuple[str, str, _MemInbox]] = []  # (key expr, owner zid, inbox)
         self._queryables: list[tuple[str, Callable[[IncomingQuery], None]]] = []
         self._tokens: dict[str, int] = {}
         self._watchers: list[tuple[str, Callable[[str, bool], None]]] = []
@@ -284,9 +333,14 @@ class MemoryBus:
             self._next += 1
             return MemoryTransport(self, f"{self._next:032x}")
 
-    def _put(self, key: str, payload: bytes) -> None:
+    def _put(self, key: str, payload: bytes, origin: str) -> None:
         with self._lock:
             subs = [cb for ke, cb in self._subs if _intersects(ke, key)]
+            subs += [
+                box.put
+                for ke, owner, box in self._inboxes
+                if owner != origin and _intersects(ke, key)
+            ]
         for cb in subs:
             cb(Incoming(key, payload))
 
@@ -327,20 +381,44 @@ class _MemHandle:
 
 
 class _MemPublisher:
-    def __init__(self, bus: MemoryBus, key: str) -> None:
+    def __init__(self, bus: MemoryBus, key: str, origin: str) -> None:
         self._bus = bus
         self._key = key
+        self._origin = origin
 
     def put(self, payload: bytes) -> None:
-        self._bus._put(self._key, payload)
+        self._bus._put(self._key, payload, self._origin)
 
     @property
     def matching(self) -> bool:
         with self._bus._lock:
-            return any(_intersects(ke, self._key) for ke, _ in self._bus._subs)
+            return any(_intersects(ke, self._key) for ke, _ in self._bus._subs) or any(
+                owner != self._origin and _intersects(ke, self._key)
+                for ke, owner, _ in self._bus._inboxes
+            )
 
     def close(self) -> None:
         pass
+
+
+class _MemInbox:
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._items: list[Incoming] = []
+        self.handle: Closeable | None = None  # set by MemoryTransport.inbox
+
+    def put(self, s: Incoming) -> None:
+        with self._lock:
+            self._items.append(s)
+
+    def take(self, limit: int) -> list[Incoming]:
+        with self._lock:
+            out, self._items = self._items[:limit], self._items[limit:]
+        return out
+
+    def close(self) -> None:
+        if self.handle is not None:
+            self.handle.close()
 
 
 class MemoryTransport:
@@ -356,10 +434,10 @@ class MemoryTransport:
         return self._zid
 
     def publisher(self, key: str, *, express: bool = False, droppable: bool = False) -> Publisher:
-        return _MemPublisher(self._bus, key)
+        return _MemPublisher(self._bus, key, self._zid)
 
     def put(self, key: str, payload: bytes) -> None:
-        self._bus._put(key, payload)
+        self._bus._put(key, payload, self._zid)
 
     def _register(self, lst: list[tuple[str, object]], entry: tuple[str, object]) -> Closeable:
         with self._bus._lock:
@@ -376,6 +454,21 @@ class MemoryTransport:
 
     def subscribe(self, key_expr: str, callback: Callable[[Incoming], None]) -> Closeable:
         return self._register(self._bus._subs, (key_expr, callback))  # type: ignore[arg-type]
+
+    def inbox(self, key_expr: str, capacity: int) -> Inbox:
+        box = _MemInbox()  # unbounded: delivery here is synchronous, on the publisher
+        entry = (key_expr, self._zid, box)
+        with self._bus._lock:
+            self._bus._inboxes.append(entry)
+
+        def remove() -> None:
+            with self._bus._lock:
+                if entry in self._bus._inboxes:
+                    self._bus._inboxes.remove(entry)
+
+        box.handle = _MemHandle(remove)
+        self._handles.append(box.handle)
+        return box
 
     def serve(
         self, key_expr: str, callback: Callable[[IncomingQuery], None], *, complete: bool = False

@@ -1,8 +1,9 @@
 """A mapper node: one modality's learner on the mesh.
 
 Threads: transport callbacks only enqueue into one queue (or count a drop);
-one learner thread owns the learner and every counter, and does all
-decoding, learning, publishing and replying. Nothing else touches that
+the peers' activity lists wait in a transport inbox instead (no callback per
+list). One learner thread owns the learner and every counter, takes the
+lists, and does all decoding, learning, publishing and replying. Nothing else touches that
 state, so there are no locks around it; the counts the input callback keeps
 (samples dropped under overload, samples lost in transit: :mod:`.intake`)
 have their own lock.
@@ -46,7 +47,7 @@ from dtem.core.errors import InputError, SnapshotError, TimeOrderError
 from dtem.core.types import Prediction, Update
 
 from .. import keys
-from ..transport import Closeable, Incoming, IncomingQuery, Publisher, Transport
+from ..transport import Closeable, Inbox, Incoming, IncomingQuery, Publisher, Transport
 from . import landmarks, outputs, queryables, reports, snapshots, sync
 from .config import LearnerLike, NodeConfig
 from .intake import Intake
@@ -58,11 +59,21 @@ log = logging.getLogger("dtem.mesh.node")
 
 class _Kind(enum.IntEnum):
     INPUT = 0
-    REMOTE = 1
-    LIVE = 2
-    MAP = 3
-    STATUS = 4
-    STOP = 5
+    LIVE = 1
+    MAP = 2
+    STATUS = 3
+    STOP = 4
+
+
+LIST_POLL = 0.005
+"""Seconds a node on the receipt clock with live peers waits at most before it
+looks for their lists (they are stamped with the time it takes them)."""
+LISTS_A_TURN = 1024
+"""Most lists the learner thread takes from its inbox between two inputs."""
+LIST_INBOX = 16_384
+"""Lists the inbox holds (some 3 s of a peer's at 10 000 samples/s); when it is
+full the link waits, as for any slow reader: a peer flooding its activity key
+is slowed down (tests/test_chaos.py) instead of filling this node's memory."""
 
 
 _Input = w.Sample | w.Samples | w.Event | w.Landmark
@@ -97,6 +108,8 @@ class MapperNode:
         self.zid = transport.zid
         self._q: queue.SimpleQueue[tuple[_Kind, Any]] = queue.SimpleQueue()
         self._handles: list[Closeable] = []
+        self._lists: Inbox | None = None
+        self._more_lists = False  # the last take left lists in the inbox
         self._pubs: dict[str, Publisher] = {}
         self._key_maps = keys.stored_map(m, mod)
         self._thread: threading.Thread | None = None
@@ -176,15 +189,14 @@ class MapperNode:
             if not full:
                 enq((_Kind.INPUT, s))
 
-        own_activity = keys.activity(m, mod)
-
-        def on_remote(s: Incoming) -> None:
-            if s.key != own_activity:
-                enq((_Kind.REMOTE, s))
-
+        # the peers' lists are taken by the learner thread itself (_take_lists), not
+        # handed over by a callback on a Zenoh thread: one list per event of each
+        # peer (5 000/s at 10 000 samples/s), and a callback costs ~7 µs of CPU
+        # a message; a list is applied only before the node's next input anyway
+        self._lists = self.tp.inbox(keys.activity_all(m), LIST_INBOX)
         self._handles += [
+            self._lists,
             self.tp.subscribe(keys.samples(m, mod), on_input),
-            self.tp.subscribe(keys.activity_all(m), on_remote),
             self.tp.serve(keys.live_map(m, mod), lambda q: enq((_Kind.MAP, q))),
             self.tp.serve(keys.status(m, mod), lambda q: enq((_Kind.STATUS, q))),
             self.tp.watch(keys.nodes_all(m), lambda k, a: enq((_Kind.LIVE, (k, a)))),
@@ -283,6 +295,7 @@ class MapperNode:
                     kind, item = None, None
                 if kind is _Kind.STOP:
                     break
+                self._take_lists()  # before the input: lists that came first go first
                 if kind is not None:
                     self._handle(kind, item)
                 self._advance()
@@ -292,6 +305,7 @@ class MapperNode:
                     self._timers()
                 elif self._since_progress >= self.cfg.progress_every:
                     self._publish_progress()
+            self._take_lists()
             self._advance(force=True)
             self._final()
         except Exception:  # the thread must not die silently
@@ -301,11 +315,17 @@ class MapperNode:
             self._stopped.set()
 
     def _wake_in(self) -> float:
+        if self._more_lists:
+            return 0.0
         now = time.monotonic()
         wake = self.cfg.heartbeat
+        # lists wake nothing (_take_lists): an input waiting for lists (lock-step)
+        # looks for them every ms, a receipt clock node every LIST_POLL seconds
         if self._pending:
-            wake = min(wake, 0.05)
+            wake = min(wake, 0.001)
         if self.cfg.clock == "receipt":
+            if self.peers:
+                wake = min(wake, LIST_POLL)
             na = self.learner.next_anticipation
             if na is not None and self.last_t is not None:
                 wake = min(wake, max(0.0, (na - self.last_t) - (now - self._last_mono)))
@@ -314,8 +334,6 @@ class MapperNode:
     def _handle(self, kind: _Kind, item: Any) -> None:
         if kind is _Kind.INPUT:
             self._on_input(item)
-        elif kind is _Kind.REMOTE:
-            self._on_remote(item)
         elif kind is _Kind.LIVE:
             self._on_live(*item)
         elif kind is _Kind.MAP:
@@ -364,6 +382,19 @@ class MapperNode:
             self._done_input(getattr(msg, "seq", None))
             return
         self._pending.append((msg, now))
+
+    def _take_lists(self) -> None:
+        """Handle the lists that came, at most :data:`LISTS_A_TURN`; more waiting
+        make the loop turn again at once (a flood of lists must not starve the
+        inputs, nor the inputs the lists)."""
+        if self._lists is None:
+            return
+        own = keys.activity(self.cfg.mesh, self.cfg.modality)
+        got = self._lists.take(LISTS_A_TURN)
+        for s in got:
+            if s.key != own:
+                self._on_remote(s)
+        self._more_lists = len(got) == LISTS_A_TURN
 
     def _on_remote(self, s: Incoming) -> None:
         if s.delete:
