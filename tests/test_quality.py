@@ -4,8 +4,8 @@ Replays freiburg-079 and intel with ``Params()`` and scores every scan as
 ``dtem eval`` does (docs/results.md): dtem's AUC-PR above all three
 baselines, the two-step one (nearest neighbour's top 5 verified) included,
 and its R@99P above the nearest neighbour's and the sequence's (freiburg-079
-0.372 / 0.366 against 0.186 / 0.050, 0.190 / 0.028, 0.302 / 0.296; intel
-0.514 / 0.478 against 0.168 / 0.004, 0.101 / 0.022, 0.440 / 0.416).
+0.391 / 0.382 against 0.186 / 0.050, 0.190 / 0.028, 0.302 / 0.296; intel
+0.551 / 0.504 against 0.168 / 0.004, 0.101 / 0.022, 0.440 / 0.416).
 """
 
 from __future__ import annotations

@@ -186,6 +186,29 @@ def test_recognizer_verifies_only_old_receptors_and_lists_the_recent_trail() -> 
     assert not rec.still_there(np.full(361, 30.0))
 
 
+@pytest.mark.parametrize("refine", [0, 2, 5])
+def test_the_quick_matcher_only_picks_among_more_than_refine(monkeypatch, refine: int) -> None:
+    """Up to ``refine`` candidates all go through the full matcher; beyond,
+    all through the quick one and its ``refine`` best through the full one."""
+    rec = Recognizer(RecognitionParams(min_age=0.0, refine=refine, appearance=0))
+    for r in range(4):
+        rec.step(float(r), raycast((0.1 * r, 0.0, 0.0)), [], [], created=r)
+    calls: list[bool] = []
+    evidence_of = Recognizer._evidence
+
+    def counted(self, scan, keyframe, quick):  # type: ignore[no-untyped-def]
+        calls.append(quick)
+        return evidence_of(self, scan, keyframe, quick)
+
+    monkeypatch.setattr(Recognizer, "_evidence", counted)
+    found = rec.step(10.0, raycast((0.05, 0.0, 0.0)), [], [0, 1, 2, 3], created=None)
+    assert len(found) == 4 and all(c.verified for c in found)
+    if refine >= 4:
+        assert calls == [False] * 4
+    else:
+        assert calls == [True] * 4 + [False] * refine
+
+
 def test_keyframe_budget_and_restore_checks() -> None:
     store = KeyframeStore(4, capacity=2)
     d = np.full(32, 1 / 32, dtype=np.float32)

@@ -102,7 +102,11 @@ class RecognitionParams(_Frozen):
         4, ge=0, le=256, description="candidates from the event's and the nearest clusters"
     )
     refine: int = Field(
-        8, ge=0, le=256, description="candidates the full matcher verifies, the quick one's best"
+        16,
+        ge=0,
+        le=256,
+        description="candidates the full matcher verifies: all of them up to this many, "
+        "else the quick matcher's best this many",
     )
     inlier: float = Field(0.15, gt=0.0, description="a matched point lies this close (m)")
     spacing: float = Field(0.1, gt=0.0, description="the scan is thinned to this spacing (m)")

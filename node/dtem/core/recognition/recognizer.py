@@ -279,10 +279,11 @@ class Recognizer:
     def _verify(
         self, scan: _Scan, active: dict[int, float], found: dict[int, list[str]]
     ) -> list[Candidate]:
-        """A cascade: every candidate through the quick matcher, the
-        ``p.refine`` best of those through the full one (most candidates are
-        wrong, and the full matcher is where the time goes); each stage's
-        matches spread over the cores (:mod:`.workers`)."""
+        """Every candidate through the full matcher; more than ``p.refine``
+        of them, a cascade: all through the quick matcher first, its
+        ``p.refine`` best through the full one (the quick one costs half the
+        full one, so it pays only where it spares many full matches). Each
+        stage's matches spread over the cores (:mod:`.workers`)."""
         p, kf = self.p, self.keyframes
         out: list[Candidate] = []
         todo: list[tuple[int, _Keyframe]] = []  # (receptor, keyframe) to verify
@@ -296,13 +297,16 @@ class Recognizer:
                 out.append(Candidate(r, a, c, False, 0, None, tuple(sources)))
                 continue
             todo.append((r, self._target(r, row)))
-        matched = each(lambda rk: self._evidence(scan, rk[1], True), todo)
-        quick = sorted(
+        cascade = len(todo) > p.refine
+        matched = each(lambda rk: self._evidence(scan, rk[1], cascade), todo)
+        ranked = sorted(
             ((e, r, k, m) for (r, k), (e, m) in zip(todo, matched, strict=True)),
             key=lambda q: (-q[0], q[1]),
         )
-        refined = each(lambda q: self._evidence(scan, q[2], False), quick[: p.refine])
-        for rank, (e, r, _, m) in enumerate(quick):
+        refined = (
+            each(lambda q: self._evidence(scan, q[2], False), ranked[: p.refine]) if cascade else []
+        )
+        for rank, (e, r, _, m) in enumerate(ranked):
             if rank < len(refined):
                 e, m = refined[rank]
             a = active.get(r, 0.0)
