@@ -55,6 +55,25 @@ def test_when_idle_the_lock_step_modalities_wait_for_their_next_input() -> None:
     assert [r.msg.modality for r in batch] == ["b"]
 
 
+def test_a_node_behind_on_its_inputs_applies_lists_in_the_order_they_came() -> None:
+    """Lists are taken from the inbox at once, inputs wait in the queue: an
+    input takes only the lists that may have come before it (``after`` the
+    last time the inbox was seen empty, earlier than its arrival)."""
+
+    def came(mod: str, seq: int, after: float) -> Remote:
+        r = _list(mod, seq, float(seq))
+        r.after = after
+        return r
+
+    bufs = {"b": deque([came("b", 0, 1.0), came("b", 1, 2.0), came("b", 2, 3.0)])}
+    batch, _ = take_lists(bufs, None, set(), arrived=2.5)  # the input came at 2.5
+    assert [r.msg.seq for r in batch] == [0, 1] and [r.msg.seq for r in bufs["b"]] == [2]
+    batch, _ = take_lists(bufs, None, set(), arrived=3.0)  # taken at 3.0: it came after
+    assert not batch
+    batch, _ = take_lists(bufs, {"b": 3}, set(), arrived=0.0)  # lock-step: the counts decide
+    assert [r.msg.seq for r in batch] == [2]
+
+
 def test_liveliness_keys_are_read_by_the_key_helpers() -> None:
     tok = keys.node_token("m", "laser", "abc")
     assert keys.node_of(tok) == ("laser", "abc")

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import enum
 import logging
+import math
 import queue
 import threading
 import time
@@ -110,6 +111,7 @@ class MapperNode:
         self._handles: list[Closeable] = []
         self._lists: Inbox | None = None
         self._more_lists = False  # the last take left lists in the inbox
+        self._lists_after = -math.inf  # the lists taken next arrived after this
         self._pubs: dict[str, Publisher] = {}
         self._key_maps = keys.stored_map(m, mod)
         self._thread: threading.Thread | None = None
@@ -138,7 +140,8 @@ class MapperNode:
         self.last_t: float | None = None  # last processed input time
         self._last_mono = time.monotonic()
         self._seq: int | None = None
-        self._pending: deque[tuple[_Pending, float]] = deque()
+        # (input, when the learner took it, when it arrived: monotonic)
+        self._pending: deque[tuple[_Pending, float, float]] = deque()
         self._remote: dict[str, deque[sync.Remote]] = {}
         self._recv: sync.Received = {}
         self._synced: set[str] = set()  # modalities the last lock-step input named
@@ -187,7 +190,7 @@ class MapperNode:
             full = self._q.qsize() >= limit
             intake.arrived(s.payload, dropped=full)
             if not full:
-                enq((_Kind.INPUT, s))
+                enq((_Kind.INPUT, (s, time.monotonic())))
 
         # the peers' lists are taken by the learner thread itself (_take_lists), not
         # handed over by a callback on a Zenoh thread: one list per event of each
@@ -333,7 +336,7 @@ class MapperNode:
 
     def _handle(self, kind: _Kind, item: Any) -> None:
         if kind is _Kind.INPUT:
-            self._on_input(item)
+            self._on_input(*item)
         elif kind is _Kind.LIVE:
             self._on_live(*item)
         elif kind is _Kind.MAP:
@@ -351,7 +354,7 @@ class MapperNode:
             log.warning("rejected input on %s (%s, #%d): %s", key, reason, n, detail)
         self._dirty = True
 
-    def _on_input(self, s: Incoming) -> None:
+    def _on_input(self, s: Incoming, arrived: float) -> None:
         if s.delete:
             return
         try:
@@ -362,7 +365,7 @@ class MapperNode:
             return
         now = time.monotonic()
         if not isinstance(msg, w.Samples):
-            self._queue_input(msg, now, s.key)
+            self._queue_input(msg, now, arrived, s.key)
             return
         ts = msg.t.tolist()
         poses: list[Any] = [None] * len(ts) if msg.pose is None else msg.pose.tolist()
@@ -370,9 +373,9 @@ class MapperNode:
         for i, (t, p) in enumerate(zip(ts, poses, strict=True)):
             pose = None if p is None else (p[0], p[1], p[2])
             row = w.SampleRow(t, msg.x[i], pose, None if s0 is None else s0 + i)
-            self._queue_input(row, now, s.key)
+            self._queue_input(row, now, arrived, s.key)
 
-    def _queue_input(self, msg: _Pending, now: float, key: str) -> None:
+    def _queue_input(self, msg: _Pending, now: float, arrived: float, key: str) -> None:
         # against the newest input that may still be learned (a queued one, or the
         # last one the learner took): a rejected input never moves this clock
         last = self._pending[-1][0].t if self._pending else self.last_t
@@ -381,7 +384,7 @@ class MapperNode:
             self._reject(TimeOrderError.reason, why, key)
             self._done_input(getattr(msg, "seq", None))
             return
-        self._pending.append((msg, now))
+        self._pending.append((msg, now, arrived))
 
     def _take_lists(self) -> None:
         """Handle the lists that came, at most :data:`LISTS_A_TURN`; more waiting
@@ -390,13 +393,17 @@ class MapperNode:
         if self._lists is None:
             return
         own = keys.activity(self.cfg.mesh, self.cfg.modality)
+        before = time.monotonic()
         got = self._lists.take(LISTS_A_TURN)
+        after = self._lists_after
         for s in got:
             if s.key != own:
-                self._on_remote(s)
+                self._on_remote(s, after)
         self._more_lists = len(got) == LISTS_A_TURN
+        if not self._more_lists:  # the inbox was empty at some moment after `before`
+            self._lists_after = before
 
-    def _on_remote(self, s: Incoming) -> None:
+    def _on_remote(self, s: Incoming, after: float) -> None:
         if s.delete:
             return
         try:
@@ -415,7 +422,8 @@ class MapperNode:
         landmarks.note_remote_labels(self.remote_labels, msg)
         self.lists_in += 1
         self.peers_seen.add(msg.modality)
-        self._remote.setdefault(msg.modality, deque()).append(sync.Remote(msg, self._stream_now()))
+        remote = sync.Remote(msg, self._stream_now(), after)
+        self._remote.setdefault(msg.modality, deque()).append(remote)
 
     def _stream_now(self) -> float | None:
         if self.last_t is None:
@@ -428,13 +436,13 @@ class MapperNode:
     def _advance(self, *, force: bool = False) -> None:
         """Process the pending inputs that may go (all of them with ``force``)."""
         while self._pending:
-            msg, since = self._pending[0]
+            msg, since, arrived = self._pending[0]
             if not (force or self._ready(msg)):
                 if time.monotonic() - since < self.cfg.sync_timeout:
                     break
                 self._reject("sync_timeout", f"lists {msg.sync} not all arrived", "sync")
             self._pending.popleft()
-            self._apply_remote(getattr(msg, "sync", None))
+            self._apply_remote(getattr(msg, "sync", None), arrived=arrived)
             self._process(msg)
         # with the source clock a list may wait for the next own input (it carries
         # its own time); applying it earlier could put it before an input of its
@@ -442,10 +450,15 @@ class MapperNode:
         if not self._pending and self._remote and self.cfg.clock == "receipt":
             self._apply_remote(None, idle=True)
 
-    def _apply_remote(self, counts: dict[str, int] | None, *, idle: bool = False) -> None:
+    def _apply_remote(
+        self, counts: dict[str, int] | None, *, idle: bool = False, arrived: float | None = None
+    ) -> None:
         """Feed the buffered lists :func:`.sync.take_lists` picks for an input
-        carrying ``counts`` (None: not lock-step), in ``(t, modality)`` order."""
-        batch, self._synced = sync.take_lists(self._remote, counts, self._synced, idle=idle)
+        carrying ``counts`` (None: not lock-step) that ``arrived`` then, in
+        ``(t, modality)`` order."""
+        batch, self._synced = sync.take_lists(
+            self._remote, counts, self._synced, idle=idle, arrived=arrived
+        )
         for r in batch:
             t = r.msg.t if self.cfg.clock == "source" else r.t_receipt
             try:

@@ -11,6 +11,7 @@ numbered per sender), and exactly those are applied before it.
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -29,6 +30,9 @@ class Remote:
 
     msg: w.RemoteList
     t_receipt: float | None
+    after: float = -math.inf
+    """A monotonic time before which the list had not arrived (the node last
+    saw its inbox empty then): see ``arrived`` in :func:`take_lists`."""
 
 
 def count_list(received: Received, modality: str, zid: str, seq: int) -> int:
@@ -62,13 +66,18 @@ def take_lists(
     synced: set[str],
     *,
     idle: bool = False,
+    arrived: float | None = None,
 ) -> tuple[list[Remote], set[str]]:
     """The lists to apply now, in ``(t, modality)`` order, taken off ``buffers``,
     and the modalities the last lock-step input named (``synced`` updated).
 
     For modalities ``sync`` names: those numbered below its count; for the
-    others: all. When ``idle`` (no input is waiting), lists of the modalities in
-    ``synced`` stay for their next lock-step input."""
+    others: all, or with ``arrived`` (the monotonic time the input arrived)
+    those that may have arrived before it (``after`` earlier), so that a node
+    behind on its inputs fuses its peers' lists in the order they came, not
+    ahead of the inputs queued before them. When ``idle`` (no input is
+    waiting), lists of the modalities in ``synced`` stay for their next
+    lock-step input."""
     batch: list[Remote] = []
     for mod, buf in buffers.items():
         if idle and mod in synced:
@@ -76,6 +85,9 @@ def take_lists(
         if sync is not None and mod in sync:
             need = sync[mod]
             while buf and buf[0].msg.seq < need:
+                batch.append(buf.popleft())
+        elif arrived is not None:
+            while buf and buf[0].after < arrived:
                 batch.append(buf.popleft())
         else:
             batch.extend(buf)
