@@ -20,7 +20,19 @@ Measures, on this machine and in this run:
 - ``learner``: that step time warm (samples back to back), and after the
   thread slept 1 ms before each sample (one thread, no network): on a
   shared VM a thread back from sleep runs several times slower, which the
-  latency test's node pays at every stage.
+  latency test's node pays at every stage;
+- ``fused``: what the soak asks of a node (``tools/dev/soak.py``), one node:
+  a ``dtem node`` process fed ``Samples`` batches of 50 as fast as it takes
+  them (at most ``--window`` samples ahead of its progress) and, after each
+  batch, the activity lists a peer made of the same samples (one per peer
+  event), over Zenoh; samples/s and the node process's CPU a sample (all its
+  threads, from /proc) after the first pass of the log;
+- ``node_loop``: the same inputs to a node on an in-process bus: the CPU its
+  learner thread spends a sample, beside the learner alone fed the same
+  samples and lists in the same order (``learner_us``); the difference is
+  the node's own Python (decoding, bookkeeping, building and packing its
+  lists; the in-memory bus's puts are in it too), and the two maps must be
+  byte for byte the same (``same_map``).
 """
 
 from __future__ import annotations
@@ -184,7 +196,7 @@ def bench_raw(tp: Any, port: int, payload: bytes, n: int, pings: int) -> dict[st
         proc.wait(30)
 
 
-def start_node(port: int, mesh: str, tmp: Path) -> subprocess.Popen[bytes]:
+def start_node(port: int, mesh: str, tmp: Path, modality: str = "bench") -> subprocess.Popen[bytes]:
     pf = tmp / "params.json"
     pf.write_text(json.dumps(PARAMS))
     return subprocess.Popen(
@@ -195,7 +207,7 @@ def start_node(port: int, mesh: str, tmp: Path) -> subprocess.Popen[bytes]:
             "--mesh",
             mesh,
             "--modality",
-            "bench",
+            modality,
             "--params",
             str(pf),
             "--no-restore",
@@ -296,6 +308,177 @@ def bench_latency(tp: Any, mesh: str, samples: list[Any], n: int, paced: bool) -
     }
 
 
+PEER = "peer"
+"""The modality whose lists the fused benchmarks send (made from the same samples)."""
+BATCH = 50
+"""Samples a message in the fused benchmarks, as the soak's feeder sends them."""
+
+
+def fused_work(samples: list[Any]) -> list[tuple[int, bytes, Any]]:
+    """``(first sample, payload, lists)`` per batch: the batch's ``Samples``
+    message and the peer's activity lists of its samples, each as the bytes
+    a peer node publishes and as the entries the learner takes."""
+    from dtem import wire as w
+    from dtem.core import Learner, Params
+    from dtem.core.fusion import remote_list
+    from dtem.mesh.node import outputs
+
+    peer = Learner(Params.model_validate(PARAMS), modality=PEER)
+    work = []
+    n = 0
+    for k in range(0, len(samples), BATCH):
+        rows = samples[k : k + BATCH]
+        t = np.array([r[0] for r in rows], dtype="<f8")
+        msg = w.encode(w.Samples(t=t, x=np.stack([r[1] for r in rows]), seq=k))
+        lists = []
+        for ts, x, _ in rows:
+            u = peer.feed_sample(ts, x)
+            if u is not None:
+                f = outputs.list_fields(u, PEER, "f" * 32, n, {}, lambda r: None)
+                lists.append((w.pack(w.ActivityList, f), u.t, remote_list(u)))
+                n += 1
+        work.append((k, msg, lists))
+    return work
+
+
+def _proc_cpu_s(pid: int) -> float | None:
+    try:
+        with open(f"/proc/{pid}/stat", encoding="ascii") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def bench_fused(
+    tp: Any, mesh: str, node: subprocess.Popen[bytes], work: list[Any], warm: int, window: int
+) -> dict[str, Any]:
+    """A node fed batches and its peer's lists over Zenoh (see the module docstring)."""
+    from dtem import wire as w
+    from dtem.mesh import keys
+
+    done = [-1]
+    cond = threading.Condition()
+
+    def on_progress(s: Any) -> None:
+        p = w.decode(s.payload, (w.Progress,))
+        if p.seq is not None:
+            with cond:
+                done[0] = max(done[0], p.seq)
+                cond.notify_all()
+
+    sub = tp.subscribe(keys.progress(mesh, "fused"), on_progress)
+    pub = tp.publisher(keys.samples(mesh, "fused"))
+    lists = tp.publisher(keys.activity(mesh, PEER))  # as a peer node publishes them
+    total = work[-1][0] + BATCH
+    mark: tuple[float, float | None] | None = None
+    for k, msg, peer in work:
+        with cond:
+            if k >= warm and mark is None:  # the first pass done: measure from here
+                cond.wait_for(lambda: done[0] >= k - 1, 300)
+                mark = (time.perf_counter(), _proc_cpu_s(node.pid))
+            cond.wait_for(lambda: k - done[0] <= window, 300)
+        pub.put(msg)
+        for payload, _, _ in peer:
+            lists.put(payload)
+    with cond:
+        cond.wait_for(lambda: done[0] >= total - 1, 600)
+    t1, c1 = time.perf_counter(), _proc_cpu_s(node.pid)
+    sub.close()
+    assert mark is not None
+    (st,) = [w.decode(r.payload, (w.Status,)) for r in tp.get(keys.status(mesh, "fused")) if r.ok]
+    n = total - warm
+    cpu = None if c1 is None or mark[1] is None else c1 - mark[1]
+    return {
+        "samples": n,
+        "batch": BATCH,
+        "window": window,
+        "peer_lists_per_sample": round(sum(len(p) for _, _, p in work) / total, 3),
+        "samples_per_s": n / (t1 - mark[0]),
+        "node_cpu_us_per_sample": None if cpu is None else cpu / n * 1e6,
+        "node_cores": None if cpu is None else cpu / (t1 - mark[0]),
+        "lossless": st.samples == total and not st.rejected,
+        "node_status": {"samples": st.samples, "lists_in": st.lists_in, "events": st.events},
+    }
+
+
+def node_loop(work: list[Any], warm: int) -> dict[str, Any]:
+    """The same inputs to a node on an in-process bus, and to the learner alone."""
+    import msgpack
+
+    from dtem.core import Learner, Params
+    from dtem.mesh import keys
+    from dtem.mesh.node import MapperNode, NodeConfig
+    from dtem.mesh.transport import MemoryBus
+
+    params = Params.model_validate(PARAMS)
+    split = next(i for i, (k, _, _) in enumerate(work) if k >= warm)
+    # the learner alone: each batch's rows, the lists that came before them first
+    lrn = Learner(params, modality="fused")
+    before: list[Any] = []
+
+    def alone(items: list[Any]) -> None:
+        from dtem import wire as w
+
+        for _, msg, peer in items:
+            before.sort(key=lambda e: e[1])
+            for _, t, entries in before:
+                lrn.feed_remote(PEER, entries, t)
+            before.clear()
+            b = w.decode(msg, (w.Samples,))
+            for t, x in zip(b.t.tolist(), b.x, strict=True):
+                lrn.feed_sample(t, x)
+            before.extend(peer)
+
+    alone(work[:split])
+    c0 = time.thread_time()
+    alone(work[split:])
+    learner_s = time.thread_time() - c0
+    bus = MemoryBus()
+    feed = bus.transport()
+    cfg = NodeConfig(mesh="loop", modality="fused", restore=False, snapshot_every=None)
+    node = MapperNode(bus.transport(), cfg, params=params)
+    done = [-1]
+    cond = threading.Condition()
+
+    def on_progress(s: Any) -> None:
+        seq = msgpack.unpackb(s.payload).get("seq")
+        if seq is not None:
+            with cond:
+                done[0] = max(done[0], seq)
+                cond.notify_all()
+
+    feed.subscribe(keys.progress("loop", "fused"), on_progress)
+    node.start()
+    assert node._thread is not None
+    clock = time.pthread_getcpuclockid(node._thread.ident or 0)
+
+    def push(items: list[Any]) -> None:
+        # a batch, then (once it is learned) the peer's lists of its samples, so
+        # that the node fuses exactly what the learner alone does
+        for k, msg, peer in items:
+            feed.put(keys.samples("loop", "fused"), msg)
+            last = k + BATCH - 1
+            with cond:
+                cond.wait_for(lambda: done[0] >= last, 600)
+            for payload, _, _ in peer:
+                feed.put(keys.activity("loop", PEER), payload)
+
+    push(work[:split])
+    c0 = time.clock_gettime(clock)
+    push(work[split:])
+    node_s = time.clock_gettime(clock) - c0
+    node.stop()
+    n = work[-1][0] + BATCH - warm
+    return {
+        "samples": n,
+        "node_thread_us": node_s / n * 1e6,
+        "learner_us": learner_s / n * 1e6,
+        "node_own_us": (node_s - learner_s) / n * 1e6,
+        "same_map": node.learner.to_bytes() == lrn.to_bytes(),
+    }
+
+
 def learner_step(samples: list[Any]) -> dict[str, Any]:
     from dtem import wire as w
     from dtem.core import Learner, Params
@@ -358,6 +541,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--latency", type=int, default=2000)
     ap.add_argument("--raw", type=int, default=100_000)
     ap.add_argument("--log", type=Path, default=LOG)
+    ap.add_argument("--fused", type=int, default=20_000, help="samples of the fused benchmarks")
+    ap.add_argument("--window", type=int, default=4000, help="the fused feeder's window")
     ap.add_argument("--role", choices=("sub",), help=argparse.SUPPRESS)
     ap.add_argument("--port", type=int, help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
@@ -402,6 +587,17 @@ def main(argv: list[str] | None = None) -> int:
             finally:
                 node.terminate()
                 node.wait(60)
+            work = fused_work(samples[: a.fused])
+            warm = min(4791, a.fused // 2) // BATCH * BATCH  # a pass of the log
+            up.clear()
+            fused = start_node(port, mesh, Path(tmp), "fused")
+            try:
+                assert up.wait(60), "node did not come up"
+                out["fused"] = bench_fused(tp, mesh, fused, work, warm, a.window)
+            finally:
+                fused.terminate()
+                fused.wait(60)
+            out["node_loop"] = node_loop(work, warm)
         h.close()
     finally:
         tp.close()
