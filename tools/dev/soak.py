@@ -26,10 +26,9 @@ It prints one JSON document on stdout (progress on stderr):
 - per modality and minute: p50 / p99 / max latency from a sample's due time
   to the activity list its event caused (the feeder subscribes to the nodes'
   activity keys and matches a list to its sample by the stream time ``t``,
-  unique per sample; its receipt time is when the feeder's loop takes it
-  from Zenoh's channel, so it carries at most one turn of that loop, 2 ms and
-  a batch's puts, 10 ms while it waits for the nodes to drain), and how many
-  samples caused a list;
+  unique per sample; its receipt time is taken in the feeder's own Zenoh
+  callback, so it carries at most the feeder's own sending burst of GIL
+  wait), and how many samples caused a list;
 - the feeder's achieved rate and how far it fell behind its schedule, and
   the load average of the machine at the start and the end.
 
@@ -135,7 +134,6 @@ def _feeder(cfg: dict[str, Any]) -> int:
     every sample's activity list, wait for the nodes, print a JSON report."""
     import msgpack
     import numpy as np
-    import zenoh
     from dtem.tools.publish import log_steps
 
     from dtem import wire as w
@@ -183,14 +181,11 @@ def _feeder(cfg: dict[str, Any]) -> int:
     ready.wait_ready(storage=True, timeout=120)
     ready.close()
     pubs = {m: tp.publisher(keys.samples(mesh, m)) for m in mods}
-    # the nodes' lists wait in Zenoh's own channel and this loop takes them, rather
-    # than a Python callback per list (~9 µs of CPU each on a Zenoh thread, 10 000
-    # lists/s on the cores the nodes share): a list's receipt time is when the
-    # loop takes it, at most one loop turn (≤ 2 ms plus a batch's puts) late
-    watch: Any = tp.session.declare_subscriber(
-        keys.activity_all(mesh), zenoh.handlers.FifoChannel(1 << 16)
-    )
-    subs: list[Any] = []
+    lists: queue.SimpleQueue[tuple[bytes, float]] = queue.SimpleQueue()
+    subs: list[Any] = [
+        tp.subscribe(keys.activity(mesh, m), lambda s: lists.put((s.payload, time.monotonic())))
+        for m in mods
+    ]
     progress: dict[str, int] = {}
     accounted: dict[str, int] = {}  # samples learned or counted as rejected or lost
 
@@ -223,9 +218,12 @@ def _feeder(cfg: dict[str, Any]) -> int:
                 done[m][minute] = _percentiles(lat[m].pop(minute))
 
     def take_lists(t0: float) -> None:
-        while (smp := watch.try_recv()) is not None:
-            at = time.monotonic()
-            raw = msgpack.unpackb(smp.payload.to_bytes())
+        while True:
+            try:
+                payload, at = lists.get_nowait()
+            except queue.Empty:
+                return
+            raw = msgpack.unpackb(payload)
             m, t = raw.get("modality"), raw.get("t")
             due = due_at.get(t) if isinstance(t, float) else None
             if m not in lat:
@@ -280,7 +278,6 @@ def _feeder(cfg: dict[str, Any]) -> int:
     close_minutes(1 << 30)
     for h in subs:
         h.close()
-    watch.undeclare()
     for p in pubs.values():
         p.close()
     tp.close()
