@@ -367,6 +367,8 @@ def check_wire(kind: str, payload: bytes) -> str:
         if kind in ("sample", "samples", "event", "landmark")
         else (w.ActivityList if kind == "activity" else w.Prediction,)
     )
+    if kind == "activity":
+        return _check_list(payload)
     try:
         msg = w.decode_input(payload, expect) if expect is _INPUTS else w.decode(payload, expect)
     except InputError:
@@ -384,9 +386,6 @@ def check_wire(kind: str, payload: bytes) -> str:
         ]
     elif isinstance(msg, w.Event):
         feeds.append(lambda: lrn.feed_event(msg.t, msg.cls, msg.similarity, msg.pose))
-    elif isinstance(msg, w.ActivityList):
-        hyps = [RemoteHypothesis(h.id, h.seq_id, h.activity) for h in msg.hypotheses]
-        feeds.append(lambda: lrn.feed_remote(msg.modality, hyps, t=msg.t))
     outcome = "accepted"
     for feed in feeds:
         before = lrn.to_bytes()
@@ -399,6 +398,36 @@ def check_wire(kind: str, payload: bytes) -> str:
     if outcome == "accepted" and feeds:
         _WIRE.clear()  # it learned: the next example starts from a fresh map
     return outcome
+
+
+def _check_list(payload: bytes) -> str:
+    """A peer's list as a node decodes it (``wire.decode_list``, its fast
+    path where it applies), which must agree with full validation, then fused
+    into a learner; a refusal leaves the map unchanged."""
+    try:
+        full: w.RemoteList | None = w.remote_list(w.decode(payload, (w.ActivityList,)))
+    except InputError:
+        full = None
+    try:
+        lst = w.decode_list(payload)
+    except InputError:
+        if full is not None:
+            raise AssertionError("decode_list refused a list full validation takes") from None
+        return "rejected"
+    if lst != full:
+        raise AssertionError(f"decode_list gave {lst}, full validation {full}")
+    if not _WIRE:
+        _WIRE.append(_WireLearner())
+    lrn = _WIRE[0].lrn
+    before = lrn.to_bytes()
+    try:
+        lrn.feed_remote(lst.modality, lst.hypotheses, t=lst.t)
+    except DtemError:
+        if lrn.to_bytes() != before:
+            raise AssertionError("a refused input changed the map") from None
+        return "refused by the learner"
+    _WIRE.clear()  # it learned: the next example starts from a fresh map
+    return "accepted"
 
 
 def wire_strategy(kind: str) -> st.SearchStrategy[bytes]:
