@@ -17,8 +17,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from dtem import wire as w
-from dtem.core import CorruptSnapshotError, Learner, SnapshotError
-from dtem.core.errors import InputError
+from dtem.core import CorruptSnapshotError, Learner, Params, RemoteHypothesis, SnapshotError
+from dtem.core.errors import InputError, InvalidRemoteError
 from dtem.core.reference import ReferenceLearner
 
 pytestmark = [pytest.mark.fuzz, pytest.mark.timeout(120)]
@@ -79,6 +79,28 @@ def test_the_activity_list_fast_path_never_accepts_what_validation_refuses(raw: 
         assert plain is None
         return
     assert plain is None or plain == full
+
+
+# found by `tools/dev/fuzz.py --decoder wire_activity` (10 minutes): a seq_id
+# of 2**31 as a float passed full validation and overflowed the mirror's int32
+# field in the learner (OverflowError, not a typed error)
+_SEQ_ID_2_31 = (
+    b"\x89\xa1v\x01\xa4type\xa8activity\xa8modality\xa1\x00\xa3zid\xa0\xa3seq\x00\xa1t"
+    b"\xcb\x00\x00\x00\x00\x00\x00\x00\x00\xa9receptors\x01\xaacontinuity"
+    b"\xcb\x00\x00\x00\x00\x00\x00\x00\x00\xaahypotheses\x91\x8b\xa2id\x00\xa6seq_id"
+    b"\xcbA\xe0\x00\x00\x00\x00\x00\x00\xa8activity\xcb\x00\x00\x00\x00\x00\x00\x00"
+    b"\x01\xaaconfidence\x00\xa8verified\x00\xa6offset\xc0\xa7sensors\x01\xa4pose\xc0"
+    b"\xa5label\xc0\xa8landmark\xc0\xaflandmark_weight\x00"
+)
+
+
+def test_a_remote_id_past_int32_is_refused_by_the_learner() -> None:
+    assert fuzz.check("wire_activity", _SEQ_ID_2_31) == "refused by the learner"
+    lrn = Learner(Params(), modality="a")
+    for rid, seq in ((2**31, 0), (0, 2**31), (0, -(2**31) - 1), (2**40, 2**40)):
+        with pytest.raises(InvalidRemoteError, match="ids above"):
+            lrn.feed_remote("b", [RemoteHypothesis(rid, seq, 0.5)], t=1.0)
+    lrn.feed_remote("b", [RemoteHypothesis(2**31 - 1, 2**31 - 1, 0.5)], t=1.0)
 
 
 def test_a_length_field_of_2_31_does_not_allocate() -> None:

@@ -28,6 +28,9 @@ MAX_CLASS = (1 << 24) - 1
 
 MAX_REMOTE_ENTRIES = 64
 
+MAX_REMOTE_ID = (1 << 31) - 1
+"""Largest remote receptor or sequence id: a mirror keeps both in int32 fields."""
+
 
 def check_time(t: object, last: float | None) -> float:
     try:
@@ -171,6 +174,10 @@ def check_remote(
             raise InvalidRemoteError(f"malformed remote hypothesis {h!r}: {exc}") from exc
         if rid < 0 or rid in seen:
             raise InvalidRemoteError(f"remote receptor id {rid} is negative or repeated")
+        if rid > MAX_REMOTE_ID or not -MAX_REMOTE_ID - 1 <= seq <= MAX_REMOTE_ID:
+            raise InvalidRemoteError(
+                f"remote receptor {rid} (sequence {seq}): ids above {MAX_REMOTE_ID} are not taken"
+            )
         if not (math.isfinite(act) and 0.0 <= act <= 1.0):
             raise InvalidRemoteError(f"remote activity must be in [0, 1], got {act}")
         if sensors < 1:
