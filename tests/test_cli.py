@@ -4,6 +4,7 @@ during a replay."""
 
 from __future__ import annotations
 
+import contextlib
 import subprocess
 import sys
 import time
@@ -47,7 +48,9 @@ def _wait_for_line(mesh, p, text: str, timeout: float = 30.0) -> str:  # type: i
             return str(log)
         if p.poll() is not None:
             break
-        time.sleep(0.05)  # polling a log file the subprocess writes
+        # the log is a file the subprocess writes: wait on the process between looks
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            p.wait(timeout=0.05)
     raise AssertionError(f"{text!r} not in {mesh.log_of(p)}")
 
 

@@ -4,7 +4,7 @@ entities with the counts the nodes report."""
 
 from __future__ import annotations
 
-import time
+import threading
 
 import pytest
 from dtem.tools.dashboard import Dashboard, recording
@@ -122,15 +122,19 @@ def test_served_viewer_listens_on_loopback_only_and_ends():
     assert not psutil.pid_exists(proc.pid) or psutil.Process(proc.pid).status() == "zombie"
 
 
-class _SlowRecording:
-    """A memory recording whose every log call takes a while: what makes a
-    message's handling long enough for a waiter to look in the middle of it."""
+class _HeldRecording:
+    """A memory recording whose first log call of each list waits until the
+    test lets it go: the dashboard held in the middle of a message."""
 
     def __init__(self, mesh: str) -> None:
         self._rec = recording(mesh)
+        self.inside = threading.Event()  # a list's handling reached its first log
+        self.go = threading.Event()
 
     def log(self, *args: object, **kw: object) -> None:
-        time.sleep(0.01)
+        if not self.inside.is_set():
+            self.inside.set()
+            self.go.wait(30)
         self._rec.log(*args, **kw)
 
     def __getattr__(self, name: str) -> object:
@@ -145,20 +149,31 @@ def test_a_waiter_never_sees_a_list_half_handled():
 
     bus = MemoryBus()
     tp = bus.transport()
-    dash = Dashboard(tp, "race", _SlowRecording("race"), modalities=["laser"], poll=60.0)
+    rec = _HeldRecording("race")
+    dash = Dashboard(tp, "race", rec, modalities=["laser"], poll=60.0)
     dash.start()
     pub = tp.publisher(keys.activity("race", "laser"))
     seen: list[str | None] = []
+
+    def read(n: int) -> None:  # as the demo does, as soon as the count allows it
+        if dash.wait_for(lambda d: d.mods["laser"].lists >= n, 30):
+            seen.append(dash.mods["laser"].landmark)
+
     try:
         for n, label in enumerate(["door", "desk", "lab"], start=1):
             entry = w.HypothesisEntry(id=0, seq_id=0, activity=0.9, landmark=label)
             lst = w.ActivityList(modality="laser", seq=n - 1, t=float(n), receptors=1,
                                  hypotheses=[entry])  # fmt: skip
+            rec.inside.clear()
+            rec.go.clear()
             pub.put(w.encode(lst))
-            # poll as the demo does, as soon as the count allows it
-            while not dash.wait_for(lambda d, n=n: d.mods["laser"].lists >= n, 0.0):
-                pass
-            seen.append(dash.mods["laser"].landmark)
+            assert rec.inside.wait(30)  # the list counted, its landmark not yet set
+            reader = threading.Thread(target=read, args=(n,))
+            reader.start()
+            reader.join(0.5)  # a dashboard without the lock answers here, half way
+            rec.go.set()
+            reader.join(30)
     finally:
+        rec.go.set()
         dash.stop()
     assert seen == ["door", "desk", "lab"]

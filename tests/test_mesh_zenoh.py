@@ -4,6 +4,7 @@ waiting is on liveliness, progress messages or query replies, with timeouts."""
 
 from __future__ import annotations
 
+import contextlib
 import queue
 import signal
 import struct
@@ -246,6 +247,9 @@ def test_an_inbox_takes_what_other_transports_publish_never_its_own(kind, new_po
     try:
         box = mine.inbox("t/*/activity", 4)
         own, theirs = mine.publisher("t/a/activity"), other.publisher("t/b/activity")
+        # a plain subscription beside the inbox says when the other's puts arrive
+        arrived: queue.SimpleQueue[object] = queue.SimpleQueue()
+        watch = mine.subscribe("t/b/activity", arrived.put)
         got: list[tuple[str, bytes]] = []
         deadline = time.monotonic() + 20.0
         n = 0
@@ -254,8 +258,10 @@ def test_an_inbox_takes_what_other_transports_publish_never_its_own(kind, new_po
             got += [(s.key, s.payload) for s in box.take(100)]
             theirs.put(b"%d" % n)  # before the subscription is known, this may be lost
             n += 1
-            time.sleep(0.01)
+            with contextlib.suppress(queue.Empty):
+                arrived.get(timeout=0.05)
             got += [(s.key, s.payload) for s in box.take(100)]
+        watch.close()
         assert len(got) >= 3, got
         assert all(key == "t/b/activity" and payload != b"own" for key, payload in got), got
         assert [int(p) for _, p in got] == sorted(int(p) for _, p in got)  # in order
