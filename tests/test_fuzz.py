@@ -70,15 +70,7 @@ def test_the_activity_list_fast_path_never_accepts_what_validation_refuses(raw: 
     """A node decodes its peers' lists with ``plain_list`` (no pydantic): on a
     hostile edit it gives up (full validation decides) or gives what full
     validation gives."""
-    if not isinstance(raw, dict):
-        return
-    plain = w.plain_list(raw)
-    try:
-        full = w.remote_list(w.ActivityList.model_validate(raw))
-    except Exception:
-        assert plain is None
-        return
-    assert plain is None or plain == full
+    fuzz.plain_list_agrees(raw)
 
 
 # found by `tools/dev/fuzz.py --decoder wire_activity` (10 minutes): a seq_id

@@ -352,16 +352,9 @@ def _list_variants() -> list[dict[str, object]]:
 def test_plain_list_path_agrees_with_full_validation(raw: dict[str, object]) -> None:
     """The fast path for activity lists accepts only what full validation
     accepts, and gives the same record; everything else takes the full path."""
-    plain = w.plain_list(raw)
-    try:
-        full = w.remote_list(w.ActivityList.model_validate(raw))
-    except Exception:
-        assert plain is None
-        return
-    if plain is None:
-        return  # not the plain case: decoded by full validation
-    assert plain == full
-    assert [type(v) for v in plain] == [type(v) for v in full]
+    from dtem.tools.dev.fuzz import plain_list_agrees
+
+    plain_list_agrees(raw)
 
 
 def test_plain_lists_take_the_fast_path_and_others_full_validation() -> None:

@@ -56,7 +56,7 @@ from dtem.core.reference import ReferenceLearner
 from dtem.core.snapshot_check import ARRAY_KINDS
 from dtem.mesh import keys
 
-__all__ = ["DECODERS", "Decoder", "check", "resign"]
+__all__ = ["DECODERS", "Decoder", "check", "plain_list_agrees", "resign"]
 
 # ------------------------------------------------------------------ hostile values
 EDGE_INTS = [-(2**63), -(2**31) - 1, -(2**31), -2, -1, 0, 1, 2, 3, 7, 2**31 - 1, 2**31, 2**32]
@@ -398,6 +398,23 @@ def check_wire(kind: str, payload: bytes) -> str:
     if outcome == "accepted" and feeds:
         _WIRE.clear()  # it learned: the next example starts from a fresh map
     return outcome
+
+
+def plain_list_agrees(raw: object) -> None:
+    """Assert that ``wire.plain_list`` gives up on ``raw`` (an unpacked
+    message) or gives what full validation gives, each field of the same
+    type; full validation refusing it, that the fast path refused it too."""
+    if not isinstance(raw, dict):
+        return
+    plain = w.plain_list(raw)
+    try:
+        full = w.remote_list(w.ActivityList.model_validate(raw))
+    except Exception:
+        assert plain is None, f"the fast path took what full validation refuses: {plain}"
+        return
+    if plain is not None:  # else not the plain case: decoded by full validation
+        assert plain == full, (plain, full)
+        assert [type(v) for v in plain] == [type(v) for v in full]
 
 
 def _check_list(payload: bytes) -> str:
