@@ -125,13 +125,7 @@ class GraphStore:
         """Grow (by doubling) so that ``receptors`` more receptors and ``edges``
         more edges fit, and class ``max_cls`` has a table entry. Raises
         OverflowError, the storage unchanged, beyond what int32 indices reach."""
-        need = self.n_receptors + receptors
-        if max(need, int(self.gs[G_HWM]) + edges) > MAX_RECORDS:
-            raise OverflowError(f"a map holds at most {MAX_RECORDS} receptors and edges")
-        if need > self.rf.shape[1]:
-            cap = _doubled(self.rf.shape[1], need)
-            self.rf, self.ri = _widened(self.rf, cap, _receptor_records)
-            self.rl = _widen(self.rl, cap, -1)
+        self._ensure_rows(receptors, edges)
         if edges > self.free_edges():
             cap = _doubled(self.ef.shape[1], int(self.gs[G_HWM]) + edges)
             self.ef, self.ei = _widened(self.ef, cap, _edge_records)
@@ -144,6 +138,17 @@ class GraphStore:
             members = np.full(_doubled(self.members.size, need), -1, dtype=np.int64)
             members[: self.members.size] = self.members
             self.members = members
+
+    def _ensure_rows(self, receptors: int, edges: int = 0) -> None:
+        """Room for ``receptors`` more receptor rows (what a mirror takes: it
+        joins no class block and brings no edge)."""
+        need = self.n_receptors + receptors
+        if max(need, int(self.gs[G_HWM]) + edges) > MAX_RECORDS:
+            raise OverflowError(f"a map holds at most {MAX_RECORDS} receptors and edges")
+        if need > self.rf.shape[1]:
+            cap = _doubled(self.rf.shape[1], need)
+            self.rf, self.ri = _widened(self.rf, cap, _receptor_records)
+            self.rl = _widen(self.rl, cap, -1)
 
     def grow(self, max_cls: int = -1) -> None:
         """Double what lacks room for one more event. The event kernels stop
@@ -287,7 +292,7 @@ class GraphStore:
         entry's activity, sequence id and time ``t``; the most active one joins
         the modality's bundle, which keeps the last ``bundle`` lists. Returns
         how many mirrors it created (the storage rows after the old ones)."""
-        self.ensure(receptors=len(hypotheses))
+        self._ensure_rows(len(hypotheses))
         rf, ri = self.rf, self.ri
         created = 0
         best, best_alpha = -1, -math.inf
