@@ -69,6 +69,40 @@ def test_bad_samples(cls: type, name: str, make, exc: type, msg: str) -> None:  
     assert state(lrn) == before
 
 
+BAD_SAMPLE_BATCHES = [
+    ("backwards inside", lambda t: ([t + 1, t + 0.5], np.ones((2, 6)), None), TimeOrderError),
+    ("before the last", lambda t: ([t - 1, t + 1], np.ones((2, 6)), None), TimeOrderError),
+    (
+        "nan in the second row",
+        lambda t: ([t + 1, t + 2], [GOOD, [math.nan] * 6], None),
+        InvalidSampleError,
+    ),
+    ("inf time", lambda t: ([t + 1, math.inf], np.ones((2, 6)), None), InvalidSampleError),
+    ("wrong width", lambda t: ([t + 1, t + 2], np.ones((2, 5)), None), InvalidSampleError),
+    ("rows and times differ", lambda t: ([t + 1], np.ones((2, 6)), None), InvalidSampleError),
+    ("one row, not a batch", lambda t: ([t + 1], GOOD, None), InvalidSampleError),
+    ("text", lambda t: ([t + 1], [["a"] * 6], None), InvalidSampleError),
+    ("pose of 2", lambda t: ([t + 1], np.ones((1, 6)), [[0.0, 0.0]]), InvalidSampleError),
+    ("nan pose", lambda t: ([t + 1], np.ones((1, 6)), [[0.0, math.nan, 0.0]]), InvalidSampleError),
+]
+
+
+@pytest.mark.parametrize("cls", [Learner, ReferenceLearner])
+@pytest.mark.parametrize(
+    "name,make,exc", BAD_SAMPLE_BATCHES, ids=[b[0] for b in BAD_SAMPLE_BATCHES]
+)
+def test_bad_sample_batches_change_nothing(cls: type, name: str, make, exc: type) -> None:  # type: ignore[no-untyped-def]
+    """A batch is checked whole before any row is learned: the good first row
+    of a bad batch is not learned either."""
+    lrn = trained(cls)
+    before = state(lrn), lrn.samples
+    t, x, pose = make(lrn.last_time)
+    with pytest.raises(exc) as info:
+        lrn.feed_samples(t, x, pose)
+    assert info.value.reason
+    assert (state(lrn), lrn.samples) == before
+
+
 BAD_EVENTS = [
     ("negative class", (1.0, -1, 0.9), "class"),
     ("fractional class", (1.0, 1.5, 0.9), "integer"),

@@ -139,11 +139,19 @@ def test_batched_windowed_feed_equals_the_learner_and_bad_rows_are_rejected():
     nan[1, 2] = np.nan
     tp.put(key, w.encode(w.Samples.model_construct(t=np.array([100.0, 101, 102]), x=nan)))
     tp.put(key, w.encode(w.Samples(t=np.array([1.0, 2, 3]), x=x)))  # every row too old
+    t_end = steps[-1][0]
+    # one row back in time: the others are learned, one by one
+    tp.put(key, w.encode(w.Samples(t=np.array([t_end + 1, t_end + 0.5, t_end + 2]), x=x)))
+    # rows the wire takes and the learner refuses (30 values, not 45): each rejected
+    narrow = np.ones((2, 30), np.float32)
+    tp.put(key, w.encode(w.Samples(t=np.array([t_end + 3, t_end + 4]), x=narrow)))
     f.close()
     node.stop()
     ref = Learner(P, modality="a")
     for t, s, pose in steps:
         ref.feed_sample(t, s["a"], pose)
+    ref.feed_sample(t_end + 1, x[0])
+    ref.feed_sample(t_end + 2, x[2])
     assert node.learner.to_bytes() == ref.to_bytes()
-    assert node.samples == len(steps)
-    assert node.rejected == {"invalid_sample": 1, "time_backwards": 3}
+    assert node.samples == len(steps) + 2
+    assert node.rejected == {"invalid_sample": 3, "time_backwards": 4}

@@ -37,6 +37,38 @@ def test_batch_equals_per_call() -> None:
     assert batch == per_call
 
 
+@pytest.mark.parametrize("cls", [Learner, ReferenceLearner])
+def test_sample_batches_equal_per_call(cls: type) -> None:  # type: ignore[type-arg]
+    """``feed_samples`` is ``feed_sample`` row by row: the same updates, the same map."""
+    rows = list(random_walk_samples(3000, seed=5))
+    one, batched = cls(Params(), modality="a"), cls(Params(), modality="a")
+    per_call = [u for t, x, pose in rows if (u := one.feed_sample(t, x, pose)) is not None]
+    got = []
+    for k in range(0, len(rows), 37):  # batches that end anywhere, an event or not
+        t, x, pose = (np.array(c) for c in zip(*rows[k : k + 37], strict=True))
+        got += batched.feed_samples(t, x, pose)
+    assert got == per_call
+    assert batched.stats() == one.stats() and batched.samples == one.samples
+    if cls is Learner:
+        assert batched.to_bytes() == one.to_bytes()
+
+
+@pytest.mark.skipif(not FREIBURG.exists(), reason="../shared/data is not here")
+def test_sample_batches_of_a_verifying_laser_equal_per_call() -> None:
+    """The same with scan verification on (its view changes happen without an event)."""
+    from dtem.tools.logs import load_scans
+
+    scans = load_scans(FREIBURG)[:900]
+    one, batched = Learner(modality="laser"), Learner(modality="laser")
+    per_call = [u for s in scans if (u := one.feed_sample(s.t, s.ranges)) is not None]
+    got = []
+    for k in range(0, len(scans), 50):
+        part = scans[k : k + 50]
+        got += batched.feed_samples([s.t for s in part], np.stack([s.ranges for s in part]))
+    assert got == per_call
+    assert batched.to_bytes() == one.to_bytes()
+
+
 def test_reserve_changes_nothing() -> None:
     ev = list(random_walk_events(3000, seed=4))
     t, k, s, pose = (np.array(c) for c in zip(*ev, strict=True))

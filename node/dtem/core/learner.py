@@ -32,7 +32,7 @@ from .places import (
     place_receptors,
     verified_update,
 )
-from .preprocess import Preprocessor, check_sample
+from .preprocess import Preprocessor, check_sample, check_samples
 from .recognition import Recognizer
 from .state import LearnerState
 from .types import Hypothesis, Pose, Prediction, RemoteHypothesis, Update
@@ -101,6 +101,29 @@ class Learner:
         v = self._pre.transform(arr)
         pose = check_pose(pose)
         self.sample_dim = arr.size
+        return self._learn_sample(tf, arr, v, pose)
+
+    def feed_samples(self, t: object, x: object, pose: object = None) -> list[Update]:
+        """Feed consecutive samples at once: ``t`` of shape ``(n,)``, ``x`` of
+        shape ``(n, d)``, ``pose`` None or ``(n, 3)``. Returns the updates
+        :meth:`feed_sample` would return row by row (the Nones left out), and
+        learns the same map; but the whole batch is checked and preprocessed
+        before any row is learned, so a bad batch raises and changes nothing."""
+        ts, xs, poses = check_samples(t, x, pose, self.sample_dim, self.last_time)
+        vs = [self._pre.transform(row) for row in xs]  # may refuse a row: before any is learned
+        if ts:
+            self.sample_dim = xs.shape[1]
+        out = []
+        for tf, arr, v, p in zip(ts, xs, vs, poses, strict=True):
+            u = self._learn_sample(tf, arr, v, p)
+            if u is not None:
+                out.append(u)
+        return out
+
+    def _learn_sample(
+        self, tf: float, arr: np.ndarray, v: np.ndarray, pose: Pose | None
+    ) -> Update | None:
+        """One checked sample ``arr`` (preprocessed: ``v``) into the map."""
         self.samples += 1
         self.last_time = tf
         y = self._pre.push(v)

@@ -13,10 +13,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ._jit import kernel
-from .errors import InvalidSampleError
+from .errors import InvalidSampleError, TimeOrderError
 from .params import PreprocessParams
 
-__all__ = ["Preprocessor", "check_sample"]
+__all__ = ["Preprocessor", "check_sample", "check_samples"]
 
 F64 = NDArray[np.float64]
 
@@ -97,6 +97,42 @@ def check_sample(x: object, dim: int | None) -> F64:
         bad = int(np.count_nonzero(~np.isfinite(arr)))
         raise InvalidSampleError(f"sample has {bad} non-finite value(s) (NaN or inf)")
     return arr
+
+
+def check_samples(
+    t: object, x: object, pose: object, dim: int | None, last: float | None
+) -> tuple[list[float], F64, list[tuple[float, float, float] | None]]:
+    """A batch of samples, checked whole as :func:`check_sample` and the time
+    order check each row: ``t`` of shape ``(n,)``, finite and not going
+    backwards (from ``last`` on); ``x`` of shape ``(n, d)``, finite, ``d`` =
+    ``dim`` if set; ``pose`` None or finite ``(n, 3)``. Returns the times and
+    poses as Python values and ``x`` as C-ordered float64 (its rows are what
+    :func:`check_sample` would return for each)."""
+    try:
+        ts = np.asarray(t, dtype=np.float64)
+        arr = np.ascontiguousarray(x, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InvalidSampleError(f"samples are not numeric: {exc}") from exc
+    if ts.ndim != 1 or arr.ndim != 2 or arr.shape[0] != ts.size or arr.shape[1] == 0:
+        raise InvalidSampleError(
+            f"a batch is t (n,) and x (n, d) with d > 0, got {ts.shape} and {arr.shape}"
+        )
+    if dim is not None and arr.shape[1] != dim:
+        raise InvalidSampleError(f"samples have {arr.shape[1]} values, this modality takes {dim}")
+    if not (_all_finite(ts) and _all_finite(arr.reshape(-1))):
+        raise InvalidSampleError("a batch holds a non-finite time or value (NaN or inf)")
+    if ts.size and ((last is not None and ts[0] < last) or np.any(ts[1:] < ts[:-1])):
+        raise TimeOrderError(f"time went backwards in a batch from {ts[0]!r} (after {last!r})")
+    n = ts.size
+    if pose is None:
+        return ts.tolist(), arr, [None] * n
+    try:
+        pa = np.asarray(pose, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InvalidSampleError(f"poses are not numeric: {exc}") from exc
+    if pa.shape != (n, 3) or not _all_finite(pa.reshape(-1)):
+        raise InvalidSampleError(f"poses must be finite with shape ({n}, 3), got {pa.shape}")
+    return ts.tolist(), arr, [(a, b, c) for a, b, c in pa.tolist()]
 
 
 class Preprocessor:

@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 from .errors import InvalidRemoteError
 from .inputs import check_event, check_remote, check_time
 from .params import ClusteringParams, Params
-from .preprocess import Preprocessor, check_sample
+from .preprocess import Preprocessor, check_sample, check_samples
 from .types import Hypothesis, Pose, Prediction, RemoteHypothesis, Update
 
 __all__ = ["ReferenceClusterer", "ReferenceLearner"]
@@ -461,6 +461,18 @@ class ReferenceLearner:
         arr = check_sample(x, self.sample_dim)
         v = self._pre.transform(arr)
         self.sample_dim = arr.size
+        return self._learn_sample(t, v, pose)
+
+    def feed_samples(self, t: object, x: object, pose: object = None) -> list[Update]:
+        """As :meth:`dtem.core.Learner.feed_samples`: the batch checked whole, then row by row."""
+        ts, xs, poses = check_samples(t, x, pose, self.sample_dim, self.last_time)
+        vs = [self._pre.transform(row) for row in xs]
+        if ts:
+            self.sample_dim = xs.shape[1]
+        ups = (self._learn_sample(tf, v, p) for tf, v, p in zip(ts, vs, poses, strict=True))
+        return [u for u in ups if u is not None]
+
+    def _learn_sample(self, t: float, v: np.ndarray, pose: Pose | None) -> Update | None:
         self.samples += 1
         self.last_time = t
         y = self._pre.push(v)

@@ -40,7 +40,9 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from typing import Any
+from typing import Any, NamedTuple
+
+import numpy as np
 
 from dtem import wire as w
 from dtem.core import Learner, Params
@@ -79,7 +81,21 @@ is slowed down (tests/test_chaos.py) instead of filling this node's memory."""
 
 _Input = w.Sample | w.Samples | w.Event | w.Landmark
 _INPUT_TYPES: tuple[type[_Input], ...] = (w.Sample, w.Samples, w.Event, w.Landmark)
-_Pending = w.Sample | w.SampleRow | w.Event | w.Landmark
+
+
+class _Batch(NamedTuple):
+    """A ``Samples`` message whose rows are in time order and none before the
+    inputs ahead of it: learned in one call (:meth:`dtem.core.Learner.feed_samples`).
+    Its rows share their arrival, so the peers' lists that go before one go
+    before all: learning them one by one would fuse exactly the same."""
+
+    t: float
+    """Its newest row's time: what the next input is checked against."""
+    msg: w.Samples
+    sync: None = None
+
+
+_Pending = w.Sample | w.SampleRow | w.Event | w.Landmark | _Batch
 
 
 class MapperNode:
@@ -367,12 +383,16 @@ class MapperNode:
         if not isinstance(msg, w.Samples):
             self._queue_input(msg, now, arrived, s.key)
             return
-        ts = msg.t.tolist()
-        poses: list[Any] = [None] * len(ts) if msg.pose is None else msg.pose.tolist()
-        s0 = msg.seq
-        for i, (t, p) in enumerate(zip(ts, poses, strict=True)):
-            pose = None if p is None else (p[0], p[1], p[2])
-            row = w.SampleRow(t, msg.x[i], pose, None if s0 is None else s0 + i)
+        last = self._pending[-1][0].t if self._pending else self.last_t
+        t = msg.t
+        if (
+            self.cfg.clock == "source"  # receipt: anticipation runs after each row
+            and (last is None or t[0] >= last)
+            and bool(np.all(t[1:] >= t[:-1]))
+        ):
+            self._pending.append((_Batch(float(t[-1]), msg), now, arrived))
+            return
+        for row in _rows(msg):
             self._queue_input(row, now, arrived, s.key)
 
     def _queue_input(self, msg: _Pending, now: float, arrived: float, key: str) -> None:
@@ -467,6 +487,9 @@ class MapperNode:
                 self._reject(exc.reason, str(exc), keys.activity(self.cfg.mesh, r.msg.modality))
 
     def _process(self, msg: _Pending) -> None:
+        if isinstance(msg, _Batch):
+            self._process_batch(msg.msg)
+            return
         lrn = self.learner
         try:
             if isinstance(msg, w.Sample | w.SampleRow):
@@ -493,10 +516,25 @@ class MapperNode:
         if self.cfg.clock == "receipt":
             self._anticipate()
 
-    def _done_input(self, seq: int | None) -> None:
+    def _process_batch(self, b: w.Samples) -> None:
+        try:
+            updates = self.learner.feed_samples(b.t, b.x, b.pose)
+        except InputError:  # it changed nothing: each row alone, the bad ones rejected
+            for row in _rows(b):
+                self._process(row)
+            return
+        n = b.t.size
+        self.samples += n
+        self.last_t = float(b.t[-1])
+        self._last_mono = time.monotonic()
+        for u in updates:
+            self._publish_update(u)
+        self._done_input(None if b.seq is None else b.seq + n - 1, n)
+
+    def _done_input(self, seq: int | None, inputs: int = 1) -> None:
         if seq is not None:
             self._seq = seq if self._seq is None else max(self._seq, seq)
-        self._since_progress += 1
+        self._since_progress += inputs
         self._dirty = True
 
     def _publish_update(self, u: Update) -> None:
@@ -642,3 +680,15 @@ class MapperNode:
             snapshot=self.snapshot,
             put_snapshot=self.put_snapshot,
         )
+
+
+def _rows(msg: w.Samples) -> list[w.SampleRow]:
+    """A batch's rows as single samples."""
+    poses: list[Any] = [None] * msg.t.size if msg.pose is None else msg.pose.tolist()
+    s0 = msg.seq
+    return [
+        w.SampleRow(
+            t, msg.x[i], None if p is None else (p[0], p[1], p[2]), None if s0 is None else s0 + i
+        )
+        for i, (t, p) in enumerate(zip(msg.t.tolist(), poses, strict=True))
+    ]
