@@ -64,7 +64,6 @@ def run(args: argparse.Namespace) -> int:
 
     from dtem.core import Params
     from dtem.mesh import keys
-    from dtem.mesh.memory import return_big_buffers
     from dtem.mesh.node import LearnerLike, MapperNode, NodeConfig
     from dtem.mesh.session import open_session, options_from_args
     from dtem.mesh.transport import ZenohTransport
@@ -72,7 +71,6 @@ def run(args: argparse.Namespace) -> int:
     # the learner thread and Zenoh's callback thread hand the GIL back and forth
     # per sample; the default 5 ms switch interval would dominate the latency
     sys.setswitchinterval(0.0005)
-    return_big_buffers()  # snapshots: RSS must not keep every one's copies
     params = Params.from_file(args.params) if args.params else None
     cfg = NodeConfig(
         mesh=args.mesh,

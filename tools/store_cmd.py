@@ -39,12 +39,10 @@ def register(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from dtem.mesh.memory import return_big_buffers
     from dtem.mesh.session import open_session, options_from_args
     from dtem.mesh.store import MapStore
     from dtem.mesh.transport import ZenohTransport
 
-    return_big_buffers()  # each put is a snapshot of MBs: its copies go back
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
