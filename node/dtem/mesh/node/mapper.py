@@ -636,11 +636,19 @@ class MapperNode:
         )
 
     def put_snapshot(self) -> w.Snapshot:
+        t0 = time.perf_counter()
         snap = self.snapshot()
-        self._pubs["maps"].put(w.encode(snap))
+        payload = w.encode(snap)
+        t1 = time.perf_counter()
+        self._pubs["maps"].put(payload)
         self.snapshots += 1
         self._snap_mono = time.monotonic()
-        log.info("snapshot put to %s (%s)", self._key_maps, snap.header.counts)
+        # the learner thread waits for both: what a sample arriving now waits
+        log.info(
+            "snapshot put to %s (%s; %.1f MB, encoded in %.0f ms, put in %.0f ms)",
+            self._key_maps, snap.header.counts, len(payload) / 1e6,
+            (t1 - t0) * 1e3, (time.perf_counter() - t1) * 1e3,
+        )  # fmt: skip
         return snap
 
     def _final(self) -> None:
