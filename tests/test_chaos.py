@@ -12,6 +12,7 @@ import threading
 import time
 
 import msgpack
+import psutil
 import pytest
 
 from dtem.mesh import keys
@@ -215,11 +216,7 @@ def test_time_going_backwards_or_jumping_hours_ahead(mesh, freiburg_scans, param
 
 
 def _rss_kb(pid: int) -> int:
-    with open(f"/proc/{pid}/status", encoding="ascii") as f:
-        for line in f:
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1])
-    raise AssertionError("no VmRSS")
+    return int(psutil.Process(pid).memory_info().rss) // 1024
 
 
 def test_flood_of_garbage_and_huge_messages(mesh, freiburg_scans, params_file) -> None:

@@ -342,12 +342,14 @@ def fused_work(samples: list[Any]) -> list[tuple[int, bytes, Any]]:
 
 
 def _proc_cpu_s(pid: int) -> float | None:
+    """User + system CPU seconds of every thread of ``pid``."""
+    import psutil
+
     try:
-        with open(f"/proc/{pid}/stat", encoding="ascii") as f:
-            fields = f.read().rsplit(")", 1)[1].split()
-    except OSError:
+        t = psutil.Process(pid).cpu_times()
+    except psutil.Error:
         return None
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    return float(t.user + t.system)
 
 
 def bench_fused(

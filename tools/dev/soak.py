@@ -66,13 +66,14 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+import psutil
+
 __all__ = ["main", "run_soak", "slope_mb_per_min"]
 
 DEFAULT_LOG = (
     Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "carmen"
     / "freiburg-079-corrected.log.gz"
 )  # fmt: skip
-CLK_TCK = os.sysconf("SC_CLK_TCK")
 
 
 def _free_port() -> int:
@@ -83,22 +84,18 @@ def _free_port() -> int:
 
 def _rss_mb(pid: int) -> float | None:
     try:
-        with open(f"/proc/{pid}/status", encoding="ascii") as f:
-            for line in f:
-                if line.startswith("VmRSS:"):
-                    return int(line.split()[1]) / 1024.0
-    except OSError:
+        return float(psutil.Process(pid).memory_info().rss) / 2**20
+    except psutil.Error:  # gone
         return None
-    return None
 
 
 def _cpu_s(pid: int) -> float | None:
+    """User + system CPU seconds of every thread of ``pid``."""
     try:
-        with open(f"/proc/{pid}/stat", encoding="ascii") as f:
-            fields = f.read().rsplit(")", 1)[1].split()
-    except OSError:
+        t = psutil.Process(pid).cpu_times()
+    except psutil.Error:
         return None
-    return (int(fields[11]) + int(fields[12])) / CLK_TCK  # utime + stime
+    return float(t.user + t.system)
 
 
 def slope_mb_per_min(samples: list[tuple[float, float]], after: float) -> float | None:
