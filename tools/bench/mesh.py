@@ -341,21 +341,12 @@ def fused_work(samples: list[Any]) -> list[tuple[int, bytes, Any]]:
     return work
 
 
-def _proc_cpu_s(pid: int) -> float | None:
-    """User + system CPU seconds of every thread of ``pid``."""
-    import psutil
-
-    try:
-        t = psutil.Process(pid).cpu_times()
-    except psutil.Error:
-        return None
-    return float(t.user + t.system)
-
-
 def bench_fused(
     tp: Any, mesh: str, node: subprocess.Popen[bytes], work: list[Any], warm: int, window: int
 ) -> dict[str, Any]:
     """A node fed batches and its peer's lists over Zenoh (see the module docstring)."""
+    from dtem.tools.dev.soak import cpu_seconds
+
     from dtem import wire as w
     from dtem.mesh import keys
 
@@ -378,14 +369,14 @@ def bench_fused(
         with cond:
             if k >= warm and mark is None:  # the first pass done: measure from here
                 cond.wait_for(lambda: done[0] >= k - 1, 300)
-                mark = (time.perf_counter(), _proc_cpu_s(node.pid))
+                mark = (time.perf_counter(), cpu_seconds(node.pid))
             cond.wait_for(lambda: k - done[0] <= window, 300)
         pub.put(msg)
         for payload, _, _ in peer:
             lists.put(payload)
     with cond:
         cond.wait_for(lambda: done[0] >= total - 1, 600)
-    t1, c1 = time.perf_counter(), _proc_cpu_s(node.pid)
+    t1, c1 = time.perf_counter(), cpu_seconds(node.pid)
     sub.close()
     assert mark is not None
     (st,) = [w.decode(r.payload, (w.Status,)) for r in tp.get(keys.status(mesh, "fused")) if r.ok]

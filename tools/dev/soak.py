@@ -68,7 +68,7 @@ from typing import Any
 
 import psutil
 
-__all__ = ["main", "run_soak", "slope_mb_per_min"]
+__all__ = ["cpu_seconds", "main", "run_soak", "slope_mb_per_min"]
 
 DEFAULT_LOG = (
     Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "carmen"
@@ -89,7 +89,7 @@ def _rss_mb(pid: int) -> float | None:
         return None
 
 
-def _cpu_s(pid: int) -> float | None:
+def cpu_seconds(pid: int) -> float | None:
     """User + system CPU seconds of every thread of ``pid``."""
     try:
         t = psutil.Process(pid).cpu_times()
@@ -452,7 +452,7 @@ def run_soak(
 
         pids = {name: p.pid for name, p in procs.procs.items()}
         rss: dict[str, list[tuple[float, float]]] = {n: [] for n in pids}
-        cpu0 = {n: _cpu_s(pid) for n, pid in pids.items()}
+        cpu0 = {n: cpu_seconds(pid) for n, pid in pids.items()}
         growth: dict[str, list[dict[str, Any]]] = {m: [] for m in names}
         t0 = time.monotonic()
         done = threading.Event()
@@ -525,7 +525,7 @@ def run_soak(
         for r in tp.get(keys.stores_status_all(mesh), timeout=10):
             if r.ok:
                 store_status = w.decode(r.payload, (w.StoreStatus,), max_size=None)
-        cpu1 = {n: _cpu_s(pid) for n, pid in pids.items()}
+        cpu1 = {n: cpu_seconds(pid) for n, pid in pids.items()}
         load_end = os.getloadavg()
     finally:
         codes = procs.stop()
