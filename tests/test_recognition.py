@@ -15,6 +15,7 @@ from dtem.core.recognition import Match, Recognizer, match_scans, scan_points, t
 from dtem.core.recognition.free_space import conflicts, horizon, seen_through
 from dtem.core.recognition.keyframes import KeyframeStore, descriptor
 from dtem.core.recognition.recognizer import confidence, evidence, scored
+from dtem.core.recognition.route import FLOOR, Anchor, follow_route
 
 DATA = (Path(__file__).resolve().parents[1] / ".." / "shared" / "data").resolve()
 SEATTLE = DATA / "carmen" / "seattle-corrected.log.gz"
@@ -186,6 +187,61 @@ def test_recognizer_verifies_only_old_receptors_and_lists_the_recent_trail() -> 
     assert not rec.still_there(np.full(361, 30.0))
 
 
+def test_the_route_leads_to_the_old_receptor_made_as_long_after() -> None:
+    """The route's answer: the receptor created nearest the anchor's creation
+    time plus the time since, among those old enough; as sure as the anchor,
+    times the weight, fading by e every ``decay`` seconds (change 12)."""
+    born = np.array([0.0, 2.0, 4.0, np.nan, 9.0, 150.0])
+    anchor = Anchor(receptor=1, t=200.0, confidence=0.8)
+    r, c = follow_route(born, anchor, 203.0, 60.0, 0.3, 5.0) or (None, None)
+    assert r == 2 and c == pytest.approx(0.8 * 0.3 * math.exp(-3 / 5))  # born 2 + 3 s: 4
+    # 6 s on: born 8, nearest 9 (NaN skipped)
+    assert follow_route(born, anchor, 206.0, 60.0, 0.3, 5.0)[0] == 4
+    assert follow_route(born, anchor, 200.0, 60.0, 0.3, 5.0)[0] == 1  # at the anchor: itself
+    # 148 s on, receptor 5 (born 150) is nearest, but younger than min_age 250: receptor 4
+    assert follow_route(born, anchor, 348.0, 60.0, 1.0, 1e9)[0] == 5
+    assert follow_route(born, anchor, 348.0, 250.0, 1.0, 1e9)[0] == 4
+    # nothing to say: faded below the floor, an unknown anchor, or nothing old enough
+    faded = 200.0 + 5.0 * math.log(0.8 * 0.3 / FLOOR) + 0.1
+    assert follow_route(born, anchor, faded, 60.0, 0.3, 5.0) is None
+    assert follow_route(born, anchor._replace(receptor=3), 203.0, 60.0, 0.3, 5.0) is None
+    assert follow_route(born, anchor._replace(receptor=9), 203.0, 60.0, 0.3, 5.0) is None
+    assert follow_route(born, anchor, 203.0, 1e4, 0.3, 5.0) is None
+    assert follow_route(born, anchor, 199.0, 60.0, 0.3, 5.0) is None  # before the anchor
+    ties = np.array([0.0, 1.0, 3.0])
+    # born 2 lies between 1 and 3: the lower id
+    assert follow_route(ties, Anchor(0, 100.0, 1.0), 102.0, 60.0, 1.0, 5.0)[0] == 1
+
+
+@pytest.mark.parametrize("weight", [0.3, 0.0])
+def test_an_event_that_confirms_nothing_follows_the_route(weight: float) -> None:
+    """After a confirmed place, an event whose scan verifies nothing is
+    answered by the route (unless ``route_weight`` is 0); a confirmed place
+    moves the anchor, and the recognizer's state keeps it."""
+    rec = Recognizer(RecognitionParams(min_age=60.0, route_weight=weight, route_decay=5.0))
+    for r in range(4):  # the first visit: a receptor every 2 s along the room
+        rec.step(2.0 * r, raycast((0.5 * r, 0.0, 0.0)), [], [], created=r)
+    best = rec.step(100.0, raycast((0.1, 0.0, 0.0)), [], [], created=None)[0]
+    assert best.receptor == 0 and best.inliers >= rec.p.confirm
+    assert rec.anchor == (0, 100.0, best.confidence)
+    blind = np.full(361, 30.0)  # sees nothing: no candidate verifies
+    found = rec.step(104.0, blind, [], [], created=None)
+    assert all(c.confidence == 0.0 for c in found if c.verified)
+    route = [c for c in found if "route" in c.sources]
+    if weight == 0.0:
+        assert route == []
+        return
+    assert found[0] == route[0]
+    assert found[0].receptor == 2 and not found[0].verified  # born 4 = 0 + (104 - 100)
+    assert found[0].confidence == pytest.approx(best.confidence * 0.3 * math.exp(-4 / 5))
+    assert rec.anchor == (0, 100.0, best.confidence)  # only a confirmed place moves it
+    again = Recognizer(rec.p)
+    again.restore(rec.state())
+    assert again.anchor == rec.anchor
+    later = [r.step(105.0, blind, [], [], created=None) for r in (again, rec)]
+    assert later[0] == later[1] and later[0][0].receptor == 2
+
+
 @pytest.mark.parametrize("refine", [0, 2, 5])
 def test_the_quick_matcher_only_picks_among_more_than_refine(monkeypatch, refine: int) -> None:
     """Up to ``refine`` candidates all go through the full matcher; beyond,
@@ -313,13 +369,22 @@ def test_damaged_keyframes_are_refused() -> None:
         lrn.feed_sample(s.t, s.ranges, s.pose)
     doc = msgpack.unpackb(lrn.to_bytes(), raw=False)
     body = msgpack.unpackb(doc["body"], raw=False)
-    body["recognition"]["track"] = [10**6]
     import zlib
 
-    doc["body"] = msgpack.packb(body, use_bin_type=True)
-    doc["crc32"] = zlib.crc32(doc["body"])
+    def with_recognition(**change: object) -> bytes:
+        damaged = {**body, "recognition": {**body["recognition"], **change}}
+        packed = msgpack.packb(damaged, use_bin_type=True)
+        doc_ = {**doc, "body": packed, "crc32": zlib.crc32(packed)}
+        return msgpack.packb(doc_, use_bin_type=True)
+
     with pytest.raises(CorruptSnapshotError, match="tracked places"):
-        Learner.from_bytes(msgpack.packb(doc, use_bin_type=True))
+        Learner.from_bytes(with_recognition(track=[10**6]))
+    for anchor in ([10**6, 1.0, 0.5], [0, float("nan"), 0.5], [0, 1.0, 2.0], [0, 1.0], "x"):
+        with pytest.raises(CorruptSnapshotError, match="route anchor"):
+            Learner.from_bytes(with_recognition(anchor=anchor))
+    # a version-3 map from before change 12 has no anchor: it loads, following no route
+    old = {k: v for k, v in body["recognition"].items() if k != "anchor"}
+    assert Learner.from_bytes(with_recognition(**old, anchor=None)).stats()["receptors"] > 0
 
 
 def test_verification_threads_keep_the_order_and_the_errors(monkeypatch) -> None:

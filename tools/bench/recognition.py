@@ -14,8 +14,8 @@ JSON on stdout. For each shared log, in this run:
   at dtem's events; and the ratio of the two medians;
 - ``oracle``: of the events whose scan revisits a place (the data README's
   convention), the share whose candidates hold a right place, per source
-  (wave, cluster, appearance, track) and over all of them, and the share
-  whose top answer is right;
+  (wave, cluster, appearance, track, and the route's unmatched answer) and
+  over all of them, and the share whose top answer is right;
 - with ``--node``: a real ``dtem node --modality laser`` process fed the
   log by ``dtem replay --publish --rate max`` over Zenoh on loopback
   (lock-step): scans/s over the feed, from the feeder's start to its end.
@@ -92,7 +92,8 @@ def run_dtem(log: Path) -> dict[str, Any]:
         right: set[str] = set()
         for rank, c in enumerate(cands):
             j = born.get(c.receptor)
-            if c.verified and j is not None and ev.same_pose(truth.poses[i], truth.poses[j]):
+            answer = c.verified or "route" in c.sources  # a route answer is not matched
+            if answer and j is not None and ev.same_pose(truth.poses[i], truth.poses[j]):
                 right.update(c.sources)
                 right.add("any")
                 if rank == 0:

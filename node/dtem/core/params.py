@@ -98,6 +98,17 @@ class RecognitionParams(_Frozen):
     )
     appearance: int = Field(10, ge=0, le=256, description="candidates from the appearance index")
     track: int = Field(5, ge=0, le=64, description="receptors followed after a confirmed place")
+    route_weight: float = Field(
+        0.3,
+        ge=0.0,
+        le=1.0,
+        description="with no place confirmed, the old receptor made as long after the place "
+        "confirmed last as has passed since is an answer this share as sure as that place "
+        "(change 12); 0: off",
+    )
+    route_decay: float = Field(
+        5.0, gt=0.0, description="a route answer's confidence falls by e every this many seconds"
+    )
     cluster_members: int = Field(
         4, ge=0, le=256, description="candidates from the event's and the nearest clusters"
     )

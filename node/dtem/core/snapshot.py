@@ -24,7 +24,8 @@ version 1 snapshots are still read. Version 3 adds ``"recognition"`` to the
 body where the modality verifies (docs/algorithm.md, change 6): the
 keyframes' arrays (receptor ids, creation times, float16 ranges,
 descriptors), the receptors' creation times ``born`` and the places being
-followed ``track``; versions 1 and 2 load without keyframes (their
+followed ``track``, and (since change 12, absent before) the place
+confirmed last, ``anchor``; versions 1 and 2 load without keyframes (their
 parameters have no recognition, so the restored map verifies nothing, as
 when it was saved).
 
@@ -37,6 +38,7 @@ learner wrote them).
 
 from __future__ import annotations
 
+import math
 import zlib
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -92,6 +94,7 @@ def encode(state: LearnerState) -> bytes:
             "beams": rec.beams,
             "born": _arr(rec.born),
             "track": list(rec.track),
+            "anchor": None if rec.anchor is None else list(rec.anchor),
         }
     body = msgpack.packb(
         {
@@ -215,4 +218,22 @@ def _recognition(saved: Any, arrays: dict[str, np.ndarray]) -> RecognitionState 
         kf = {k: _unarr(v, f"keyframes.{k}") for k, v in saved["keyframes"].items()}
         if kf["receptor"].size and int(kf["receptor"].max()) >= nlocal:
             raise CorruptSnapshotError("snapshot keyframes name receptors the map lacks")
-    return RecognitionState(kf, None if kf is None else int(saved["beams"]), born, list(track))
+    anchor = _anchor(saved.get("anchor"), nlocal)  # absent before change 12
+    beams = None if kf is None else int(saved["beams"])
+    return RecognitionState(kf, beams, born, list(track), anchor)
+
+
+def _anchor(saved: Any, nlocal: int) -> tuple[int, float, float] | None:
+    """The place confirmed last: ``[receptor, time, confidence]`` or None."""
+    if saved is None:
+        return None
+    if (
+        not isinstance(saved, list)
+        or len(saved) != 3
+        or not isinstance(saved[0], int)
+        or not 0 <= saved[0] < nlocal
+        or not all(isinstance(x, float) and math.isfinite(x) for x in saved[1:])
+        or not 0.0 <= saved[2] <= 1.0
+    ):
+        raise CorruptSnapshotError("snapshot route anchor is not a confirmed place of the map")
+    return saved[0], saved[1], saved[2]

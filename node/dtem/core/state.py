@@ -39,6 +39,9 @@ class RecognitionState:
     """Creation time of each local receptor (float64, by id; NaN: unknown)."""
     track: list[int]
     """Local ids of the places being followed."""
+    anchor: tuple[int, float, float] | None = None
+    """The place confirmed last, whose route is followed (change 12): its
+    local id, the confirming event's time, the confidence it had then."""
 
 
 @dataclass

@@ -13,6 +13,10 @@ change 6):
   previous event (receptor ids are in creation order, so these are the old
   visit's next places: the robot following a route it drove before).
 
+An event that confirms no place also gets the **route** answer
+(:mod:`.route`): the old receptor made as long after the place confirmed
+last as has passed since, as sure as that place, scaled down and fading.
+
 Only receptors created at least ``min_age`` before the event are verified:
 the robot's own recent trail is no earlier visit. The wave's younger
 hypotheses stay in the list, unverified (``recent``), below what a match
@@ -44,13 +48,14 @@ from .matcher import (
     scan_points,
     thin_points,
 )
+from .route import Anchor, follow_route
 from .workers import each
 
 __all__ = ["SOURCES", "Candidate", "Recognizer", "confidence", "evidence", "scored"]
 
 F64 = NDArray[np.float64]
 
-SOURCES = ("wave", "cluster", "appearance", "track", "recent")
+SOURCES = ("wave", "cluster", "appearance", "track", "recent", "route")
 _TRACK_KEPT = 2  # confirmed places followed at the next event
 _TARGETS_CACHED = 256  # prepared keyframes kept: the same few recur event after event
 
@@ -148,6 +153,7 @@ class Recognizer:
         self.keyframes: KeyframeStore | None = None  # made by the first keyframe
         self.born = np.zeros(0)  # creation time by local receptor id (NaN: unknown)
         self.track: list[int] = []  # receptors confirmed at the last event
+        self.anchor: Anchor | None = None  # the place confirmed last, for the route
         self.hits = dict.fromkeys(SOURCES, 0)  # candidates per source, for stats
 
     def step(
@@ -170,8 +176,14 @@ class Recognizer:
         points = scan_points(ranges, p.angle_min, p.angle_max, p.max_range)
         desc = descriptor(points)
         found = self.candidates(t, desc, [r for r, _ in wave], cluster)
-        out = self._verify(self._scan(ranges, points), dict(wave), found)
-        self.track = [c.receptor for c in out if c.inliers >= p.confirm][:_TRACK_KEPT]
+        active = dict(wave)
+        out = self._verify(self._scan(ranges, points), active, found)
+        confirmed = [c for c in out if c.inliers >= p.confirm]
+        self.track = [c.receptor for c in confirmed][:_TRACK_KEPT]
+        if confirmed:
+            self.anchor = Anchor(confirmed[0].receptor, t, confirmed[0].confidence)
+        elif self.anchor is not None and p.route_weight > 0.0:
+            out = self._with_route(t, active, out)
         if created is not None:
             if created >= self.born.size:
                 grown = np.full(max(64, 2 * created + 2), np.nan)
@@ -182,6 +194,27 @@ class Recognizer:
                 self.keyframes = KeyframeStore(ranges.shape[0], p.max_keyframes)
             self.keyframes.add(created, t, ranges, desc)
         return out
+
+    def _with_route(
+        self, t: float, active: dict[int, float], out: list[Candidate]
+    ) -> list[Candidate]:
+        """``out`` with the route's answer at ``t`` (:func:`.route.follow_route`),
+        unless a candidate already names that receptor more surely."""
+        assert self.anchor is not None
+        p = self.p
+        route = follow_route(self.born, self.anchor, t, p.min_age, p.route_weight, p.route_decay)
+        if route is None:
+            return out
+        r, c = route
+        self.hits["route"] += 1
+        same = next((x for x in out if x.receptor == r), None)
+        if same is not None and same.confidence >= c:
+            return out
+        # the match did not confirm it (else the anchor would have moved): unverified
+        sources = ("route",) if same is None else (*same.sources, "route")
+        answer = Candidate(r, active.get(r, 0.0), c, False, 0, None, sources)
+        rest = [x for x in out if x.receptor != r]
+        return sorted([answer, *rest], key=lambda x: (-x.confidence, x.receptor))
 
     def still_there(self, ranges: F64) -> bool:
         """Whether scan ``ranges`` still verifies the place confirmed last
@@ -206,11 +239,13 @@ class Recognizer:
             None if kf is None else kf.beams,
             self.born,
             list(self.track),
+            None if (a := self.anchor) is None else (int(a[0]), float(a[1]), float(a[2])),
         )
 
     def restore(self, saved: RecognitionState) -> None:
         """A fresh recognizer takes ``saved`` (copied, not shared)."""
         self.born, self.track = saved.born.copy(), list(saved.track)
+        self.anchor = None if saved.anchor is None else Anchor(*saved.anchor)
         if saved.keyframes is not None and saved.beams is not None:
             self.keyframes = KeyframeStore.from_arrays(
                 saved.beams, self.p.max_keyframes, saved.keyframes
