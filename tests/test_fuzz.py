@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import tracemalloc
 import zlib
+from typing import Any
 
 import msgpack
 import numpy as np
@@ -119,9 +120,43 @@ def test_a_length_field_of_2_31_does_not_allocate() -> None:
 
 
 def test_the_base_snapshot_is_accepted_and_exercised() -> None:
-    """The structured examples start from a map the checks accept."""
+    """The structured examples start from a map the checks accept; the
+    verifying one holds every part of the recognition state."""
     assert fuzz.check_snapshot(fuzz.base("snapshot")) == "accepted"
     assert fuzz.check_reference(fuzz.base("reference")) == "accepted"
+    assert fuzz.check_snapshot(fuzz.base("verifying")) == "accepted"
+    rec = _recognition_of(fuzz.base("verifying"))
+    assert rec["anchor"] is not None and rec["track"] and rec["keyframes"]["receptor"]["shape"][0]
+
+
+def _recognition_of(snapshot: bytes) -> dict[str, Any]:
+    body = msgpack.unpackb(msgpack.unpackb(snapshot, raw=False)["body"], raw=False)
+    return dict(body["recognition"])
+
+
+def test_a_descriptor_that_overflows_float32_is_refused() -> None:
+    """Found by the fuzzer (snapshot_recognition): a keyframe descriptor
+    finite as float64 (1e300) was accepted, stored as float32 inf, and the
+    restored map then refused its own snapshot."""
+    rec = _recognition_of(fuzz.base("verifying"))
+    kf = dict(rec["keyframes"])
+    desc = np.frombuffer(kf["desc"]["data"], dtype=kf["desc"]["dtype"]).astype(np.float64)
+    desc = desc.reshape(kf["desc"]["shape"]).copy()
+    desc[0, 0] = 1e300
+    kf["desc"] = {"dtype": "<f8", "shape": list(desc.shape), "data": desc.tobytes()}
+    with pytest.raises(CorruptSnapshotError, match="finite"):
+        Learner.from_bytes(
+            fuzz.resign(fuzz.base("verifying"), recognition={**rec, "keyframes": kf})
+        )
+
+
+@pytest.mark.parametrize("beams", [float("inf"), 2**40, 90, "x", None])
+def test_a_keyframe_width_other_than_its_scans_is_refused(beams: object) -> None:
+    """Found by the fuzzer (snapshot_recognition): ``beams`` = inf raised
+    OverflowError; a huge count must not size an allocation either."""
+    rec = _recognition_of(fuzz.base("verifying"))
+    with pytest.raises(CorruptSnapshotError, match="keyframe width"):
+        Learner.from_bytes(fuzz.resign(fuzz.base("verifying"), recognition={**rec, "beams": beams}))
 
 
 def test_pickle_handed_to_the_reference_restore_does_not_run(tmp_path) -> None:

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import itertools
 import json
 import math
 import os
@@ -167,6 +168,49 @@ def _base_learner() -> Learner:
     return lrn
 
 
+# a 12 x 8 m room with two boxes, for a map that verifies: walls as segments
+_ROOM = np.array(
+    [((0, 0), (12, 0)), ((12, 0), (12, 8)), ((12, 8), (0, 8)), ((0, 8), (0, 0)),
+     ((4, 3), (5, 3)), ((5, 3), (5, 4)), ((5, 4), (4, 4)), ((4, 4), (4, 3)),
+     ((8, 5), (9, 5)), ((9, 5), (9, 6.5)), ((9, 6.5), (8, 6.5)), ((8, 6.5), (8, 5))],
+    dtype=np.float64,
+)  # fmt: skip
+_BEAMS = np.linspace(-math.pi / 2, math.pi / 2, 181)
+
+
+def _room_scan(x: float, y: float, th: float) -> np.ndarray:
+    """Ranges of a 180° laser at ``(x, y, th)`` in :data:`_ROOM` (30 m: no return)."""
+    a, e = _ROOM[:, 0], _ROOM[:, 1] - _ROOM[:, 0]
+    d = np.stack([np.cos(th + _BEAMS), np.sin(th + _BEAMS)], axis=1)
+    den = -d[:, None, 0] * e[None, :, 1] + d[:, None, 1] * e[None, :, 0]
+    ax, ay = a[None, :, 0] - x, a[None, :, 1] - y
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (-ax * e[None, :, 1] + ay * e[None, :, 0]) / den
+        u = (d[:, None, 0] * ay - d[:, None, 1] * ax) / den
+    hit = (np.abs(den) > 1e-12) & (t > 0) & (u >= 0) & (u <= 1)
+    ranges: np.ndarray = np.minimum(np.where(hit, t, np.inf).min(axis=1), 30.0)
+    return ranges
+
+
+def _verifying_learner() -> Learner:
+    """A ``laser`` map with every kind of recognition state: keyframes,
+    creation times, followed places and a route anchor (six laps of a loop
+    inside :data:`_ROOM`, 2.5 minutes: later laps revisit the first)."""
+    lrn = Learner(modality="laser")
+    corners = [(2, 2), (10, 2), (10, 6), (2, 6), (2, 2)]
+    legs = [(p, q, math.dist(p, q)) for p, q in itertools.pairwise(corners)]
+    for i in range(600):
+        s = (0.125 * i) % 24.0  # 0.5 m/s, 4 scans a second
+        for (x0, y0), (x1, y1), length in legs:
+            if s <= length:
+                f = s / length
+                pose = (x0 + (x1 - x0) * f, y0 + (y1 - y0) * f, math.atan2(y1 - y0, x1 - x0))
+                break
+            s -= length
+        lrn.feed_sample(0.25 * i, _room_scan(*pose), pose)
+    return lrn
+
+
 _BASE: dict[str, Any] = {}
 
 
@@ -180,6 +224,7 @@ def base(name: str) -> Any:
                 ref.feed_remote("b", [RemoteHypothesis(i % 7, 1, 0.9)], t=float(i))
             ref.feed_event(float(i), i % 13, 0.9, (float(i), 0.0, 0.0))
         _BASE.update(snapshot=lrn.to_bytes(), reference=ref.to_bytes(), dim=6)
+        _BASE.update(verifying=_verifying_learner().to_bytes())
     return _BASE[name]
 
 
@@ -238,6 +283,53 @@ def hostile_snapshot(draw: st.DrawFn) -> bytes:
         return resign(snap, arrays, **state)
     except Exception:  # the header mutation left no body to re-sign
         return snap
+
+
+def _as_array(a: np.ndarray) -> dict[str, Any]:
+    a = np.ascontiguousarray(a)
+    a = a.astype(a.dtype.newbyteorder("<"))
+    return {"dtype": a.dtype.str, "shape": list(a.shape), "data": a.tobytes()}
+
+
+def _from_array(d: dict[str, Any]) -> np.ndarray:
+    return np.frombuffer(d["data"], dtype=d["dtype"]).reshape(d["shape"]).copy()
+
+
+@st.composite
+def hostile_recognition(draw: st.DrawFn) -> bytes:
+    """A verifying map's snapshot, checksum valid, 1-3 fields of its
+    recognition state (keyframes, creation times, followed places, route
+    anchor) hostile."""
+    snap: bytes = base("verifying")
+    body = msgpack.unpackb(msgpack.unpackb(snap, raw=False)["body"], raw=False)
+    rec = dict(body["recognition"])
+    kf = dict(rec["keyframes"])
+    for _ in range(draw(st.integers(1, 3))):
+        what = draw(st.sampled_from(["born", *sorted(kf), "track", "anchor", "beams", "whole"]))
+        if what in ("track", "anchor", "beams", "whole"):
+            value = draw(hostile_value)
+            if what == "anchor" and draw(st.booleans()):  # the right shape, one field hostile
+                value = list(body["recognition"]["anchor"] or [0, 1.0, 0.5])
+                value[draw(st.integers(0, 2))] = draw(st.one_of(hostile_int, hostile_float))
+            if what == "whole":
+                return resign(snap, recognition=value)
+            rec[what] = value
+            continue
+        a = _from_array(rec["born"] if what == "born" else kf[what])
+        if draw(st.integers(0, 9)) == 0:  # a shape of its own
+            a = a.reshape(-1)[: draw(st.integers(0, a.size))]
+        elif a.size:
+            flat = a.reshape(-1).astype(np.int64 if a.dtype.kind in "iu" else np.float64)
+            flat[draw(st.integers(0, a.size - 1))] = draw(
+                hostile_int if a.dtype.kind in "iu" else hostile_float
+            )
+            a = flat.reshape(a.shape)
+        if what == "born":
+            rec["born"] = _as_array(a)
+        else:
+            kf[what] = _as_array(a)
+    rec["keyframes"] = kf
+    return resign(snap, recognition=rec)
 
 
 # ------------------------------------------------------------------ exercising
@@ -633,6 +725,7 @@ DECODERS: dict[str, Decoder] = {
     **{f"wire_{k}": _wire(k) for k in _messages()},
     "snapshot_bytes": Decoder(lambda: damaged(base("snapshot")), check_snapshot),
     "snapshot_fields": Decoder(hostile_snapshot, check_snapshot),
+    "snapshot_recognition": Decoder(hostile_recognition, check_snapshot),
     "reference_snapshot": Decoder(
         lambda: st.one_of(
             damaged(base("reference")),

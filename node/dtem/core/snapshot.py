@@ -218,8 +218,13 @@ def _recognition(saved: Any, arrays: dict[str, np.ndarray]) -> RecognitionState 
         kf = {k: _unarr(v, f"keyframes.{k}") for k, v in saved["keyframes"].items()}
         if kf["receptor"].size and int(kf["receptor"].max()) >= nlocal:
             raise CorruptSnapshotError("snapshot keyframes name receptors the map lacks")
+    beams = None
+    if kf is not None:
+        beams, ranges = saved["beams"], kf["ranges"]
+        # the keyframes' own width: a bare count could ask for any allocation
+        if not isinstance(beams, int) or ranges.ndim != 2 or beams != ranges.shape[1]:
+            raise CorruptSnapshotError("snapshot keyframe width does not fit its scans")
     anchor = _anchor(saved.get("anchor"), nlocal)  # absent before change 12
-    beams = None if kf is None else int(saved["beams"])
     return RecognitionState(kf, beams, born, list(track), anchor)
 
 

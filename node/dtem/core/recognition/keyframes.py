@@ -172,6 +172,8 @@ class KeyframeStore:
             raise ValueError("keyframe arrays do not fit together")
         if n and (rec.min() < 0 or np.unique(rec).size != n):
             raise ValueError("keyframe receptor ids must be distinct and non-negative")
+        with np.errstate(over="ignore"):  # as stored: a finite float64 may overflow it
+            desc = desc.astype(np.float32)
         if not (np.all(np.isfinite(t)) and np.all(np.isfinite(desc))):
             raise ValueError("keyframe times and descriptors must be finite")
         store = cls(beams, max(capacity, n))
@@ -180,6 +182,6 @@ class KeyframeStore:
         store.receptor[:n] = rec
         store.t[:n] = t
         store.ranges[:n] = ranges
-        store.desc[:n] = desc.astype(np.float32)
+        store.desc[:n] = desc
         store._row = {int(r): i for i, r in enumerate(rec.tolist())}
         return store
