@@ -71,6 +71,21 @@ def test_matcher_recovers_a_known_transform(pose: tuple[float, float, float]) ->
     assert m.inliers >= 0.8 * m.points and m.overlap >= 0.6 * m.points
 
 
+@pytest.mark.parametrize("pose", [(0.3, 2.0, 0.2), (0.0, 2.0, 0.6), (0.2, -1.8, -0.5)])
+def test_the_default_guesses_reach_a_route_driven_two_metres_aside(
+    pose: tuple[float, float, float],
+) -> None:
+    """The recognizer's guesses (change 13: five headings, sideways shifts)
+    align a scan taken 2 m aside and turned up to 0.6 rad; three headings
+    and forward shifts alone ended 0.4 m and 2.6 m off on the first two."""
+    settings = Recognizer(RecognitionParams()).settings
+    assert settings.sideways and len(settings.headings) == 5
+    target = points(raycast((0.0, 0.0, 0.0)))
+    m = match_scans(thin_points(points(raycast(pose)), 0.1), target, settings)
+    assert math.hypot(m.dx - pose[0], m.dy - pose[1]) < 0.05
+    assert abs(m.dtheta - pose[2]) < 0.02
+
+
 def test_a_scan_of_another_room_matches_little() -> None:
     target = points(raycast((0.0, 0.0, 0.0)))
     bearings = np.linspace(-math.pi / 2, math.pi / 2, 361)
@@ -179,11 +194,12 @@ def test_recognizer_verifies_only_old_receptors_and_lists_the_recent_trail() -> 
     assert rec.track[0] == 0
     assert "track" in rec.step(101.0, room, [], [], created=None)[0].sources
     # the robot still there, a little moved or turned: the place holds;
-    # turned a radian on the spot (no guess reaches it), or seeing nothing:
-    # it no longer does (change 8)
+    # turned 1.4 rad on the spot (no guess reaches it: the widest heading
+    # guess is 0.7 rad, change 13), or seeing nothing: it no longer does
+    # (change 8)
     assert rec.track[0] == 0
-    assert rec.still_there(raycast((0.2, 0.1, 0.05))) and rec.still_there(raycast((0.2, 0.1, 0.5)))
-    assert not rec.still_there(raycast((0.2, 0.1, 1.0)))
+    assert rec.still_there(raycast((0.2, 0.1, 0.05))) and rec.still_there(raycast((0.2, 0.1, 1.0)))
+    assert not rec.still_there(raycast((0.2, 0.1, 1.4)))
     assert not rec.still_there(np.full(361, 30.0))
 
 

@@ -1,6 +1,7 @@
 """Leave-one-log-out choice of the recognition parameters (developer script).
 
     python tools/dev/tune_recognition.py [--grid inlier=0.1,0.15 confirm=20,40,80]
+    python tools/dev/tune_recognition.py --grid "sideways=(),-1.5;1.5"
 
 For every setting of the grid (the ``laser`` modality's
 :class:`~dtem.core.params.RecognitionParams`, the rest at their defaults)
@@ -28,6 +29,8 @@ LOGS = ("freiburg-079", "intel", "aces", "seattle")
 
 
 def _value(text: str) -> Any:
+    if text == "()" or ";" in text:  # a tuple: "0;-0.3;0.3", "()" for none
+        return tuple(float(x) for x in text.strip("()").split(";") if x)
     for kind in (int, float):
         try:
             return kind(text)

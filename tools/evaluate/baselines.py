@@ -242,7 +242,7 @@ class ScanVerifier:
 
     def __init__(self, scans: Sequence[Scan]) -> None:
         from dtem.core.params import RecognitionParams
-        from dtem.core.recognition import MatcherSettings
+        from dtem.core.recognition.recognizer import matcher_settings
 
         s0 = scans[0]
         half = math.pi / 2
@@ -250,7 +250,7 @@ class ScanVerifier:
             angle_min=s0.angle_min if s0.angle_min is not None else -half,
             angle_max=s0.angle_max if s0.angle_max is not None else half,
         )
-        self.settings = MatcherSettings(inlier=self.p.inlier, spacing=self.p.spacing)
+        self.settings = matcher_settings(self.p)  # the same guesses as dtem's
         self.scans = scans
         self._seen: dict[int, _ScanView] = {}
 

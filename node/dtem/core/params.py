@@ -9,6 +9,7 @@ changes and the measurements behind them are in ``docs/algorithm.md``.
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Literal
 
@@ -119,6 +120,24 @@ class RecognitionParams(_Frozen):
         description="candidates the full matcher verifies: all of them up to this many, "
         "else the quick matcher's best this many",
     )
+    headings: tuple[float, ...] = Field(
+        (0.0, -0.35, 0.35, -0.7, 0.7),
+        min_length=1,
+        max_length=16,
+        description="the scan matcher's initial heading guesses (radians), each with every "
+        "shift (change 13)",
+    )
+    shifts: tuple[float, ...] = Field(
+        (0.0, -1.5, 1.5),
+        max_length=16,
+        description="its initial forward shifts (m): a place revisited further along a corridor",
+    )
+    sideways: tuple[float, ...] = Field(
+        (-1.5, 1.5),
+        max_length=16,
+        description="its initial sideways shifts (m, left positive): a route driven again a "
+        "metre or two aside (change 13)",
+    )
     inlier: float = Field(0.15, gt=0.0, description="a matched point lies this close (m)")
     spacing: float = Field(0.1, gt=0.0, description="the scan is thinned to this spacing (m)")
     confirm: int = Field(
@@ -151,6 +170,11 @@ class RecognitionParams(_Frozen):
     def _check(self) -> RecognitionParams:
         if self.angle_max <= self.angle_min:
             raise ValueError("angle_max must be above angle_min")
+        guesses = (("headings", self.headings, math.pi), ("shifts", self.shifts, 10.0),
+                   ("sideways", self.sideways, 10.0))  # fmt: skip
+        for name, values, bound in guesses:
+            if not all(math.isfinite(v) and abs(v) <= bound for v in values):
+                raise ValueError(f"{name} must be finite and within ±{bound:g}")
         return self
 
 

@@ -50,6 +50,9 @@ class MatcherSettings(NamedTuple):
     shifts: tuple[float, ...] = (0.0, -1.5, 1.5)
     """Initial forward shifts (m), each with every heading: a place revisited a
     few metres further along a corridor is beyond the gate from zero."""
+    sideways: tuple[float, ...] = ()
+    """Initial sideways shifts (m, left positive), each with every heading: a
+    route driven again a metre or two aside."""
     gate: float = 1.0
     """Largest point-to-point distance (m) a pair may have in the first iteration."""
     cell: float = 0.5
@@ -59,6 +62,10 @@ class MatcherSettings(NamedTuple):
     """A query point within this distance (m) of the target after alignment is an inlier."""
     spacing: float = 0.1
     """The target is thinned to this spacing (m) to count its side of the overlap."""
+    coarse_spacing: float = 0.4
+    """The guesses' coarse iterations run on the query thinned to this (m): with
+    five headings and sideways shifts (30 guesses, docs/algorithm.md change
+    13) they are where the time goes, and 0.4 m costs 15 % less than 0.3."""
     coarse_iterations: int = 4
     iterations: int = 12
     refine_from: float = 0.0
@@ -289,7 +296,7 @@ def _reverse_hits(
 def _match(
     query: F64, sparse: F64, target: F64, normals: F64, origin: F64, order: NDArray[np.int64],
     start: NDArray[np.int64], nx: int, ny: int, cell: float, headings: F64, shifts: F64,
-    gate: float, inlier: float, coarse: int, iterations: int, refine_from: float,
+    sideways: F64, gate: float, inlier: float, coarse: int, iterations: int, refine_from: float,
 ) -> tuple[int, float, float, float]:  # fmt: skip
     """The guesses run ``coarse`` iterations on the ``sparse`` query; the one
     with most inliers there is refined on the whole query if they are at
@@ -298,12 +305,15 @@ def _match(
     best_h, best_x, best_y, best_t = -1, 0.0, 0.0, 0.0
     qcx, qcy = sparse[:, 0].mean(), sparse[:, 1].mean()
     tcx, tcy = target[:, 0].mean(), target[:, 1].mean()
-    for f in range(shifts.shape[0] + 1):
+    nf, ns = shifts.shape[0], sideways.shape[0]
+    for f in range(nf + ns + 1):
         for g in range(headings.shape[0]):
             th0 = headings[g]
             c, s = math.cos(th0), math.sin(th0)
-            if f < shifts.shape[0]:  # a forward shift
+            if f < nf:  # a forward shift
                 x0, y0 = shifts[f] * c, shifts[f] * s
+            elif f < nf + ns:  # a sideways shift
+                x0, y0 = -sideways[f - nf] * s, sideways[f - nf] * c
             else:  # the centroids on each other: the scans' structure overlaid
                 x0, y0 = tcx - (c * qcx - s * qcy), tcy - (s * qcx + c * qcy)
             x, y, th, hits = _icp(
@@ -359,7 +369,7 @@ def _points(a: F64) -> F64:
 def prepare_query(points: F64, settings: MatcherSettings = DEFAULT_SETTINGS) -> Query:
     """``points`` ``(n, 2)``, already thinned to ``settings.spacing``."""
     q = _points(points)
-    return Query(q, thin_points(q, 3.0 * settings.spacing))
+    return Query(q, thin_points(q, settings.coarse_spacing))
 
 
 def prepare_target(points: F64, settings: MatcherSettings = DEFAULT_SETTINGS) -> Target | None:
@@ -383,9 +393,11 @@ def match_prepared(
     s, t = settings, target
     headings = np.asarray(s.headings, dtype=np.float64)
     shifts = np.asarray(s.shifts, dtype=np.float64)
+    sideways = np.asarray(s.sideways, dtype=np.float64).reshape(-1)
     hits, x, y, th = _match(
         q, query.sparse, t.points, t.normals, t.origin, t.order, t.start, t.nx, t.ny, s.cell,
-        headings, shifts, s.gate, s.inlier, s.coarse_iterations, s.iterations, s.refine_from,
+        headings, shifts, sideways, s.gate, s.inlier, s.coarse_iterations, s.iterations,
+        s.refine_from,
     )  # fmt: skip
     back = _reverse_hits(q, t.thinned, x, y, th, s.inlier)
     return Match(int(hits), int(q.shape[0]), int(back), float(x), float(y), float(th))

@@ -51,7 +51,9 @@ from .matcher import (
 from .route import Anchor, follow_route
 from .workers import each
 
-__all__ = ["SOURCES", "Candidate", "Recognizer", "confidence", "evidence", "scored"]
+__all__ = [
+    "SOURCES", "Candidate", "Recognizer", "confidence", "evidence", "matcher_settings", "scored",
+]  # fmt: skip
 
 F64 = NDArray[np.float64]
 
@@ -126,6 +128,14 @@ def scored(
     return evidence(m, p.place_radius, p.place_heading, against)
 
 
+def matcher_settings(p: RecognitionParams) -> MatcherSettings:
+    """The scan matcher as ``p`` sets it: its guesses and what counts as matched."""
+    return MatcherSettings(
+        headings=p.headings, shifts=p.shifts, sideways=p.sideways, inlier=p.inlier,
+        spacing=p.spacing,
+    )  # fmt: skip
+
+
 def confidence(inliers: int | None, activity: float, confirm: int) -> float:
     """How sure an answer is, in ``[0, 1)``.
 
@@ -146,9 +156,9 @@ class Recognizer:
 
     def __init__(self, params: RecognitionParams) -> None:
         self.p = params
-        self.settings = MatcherSettings(inlier=params.inlier, spacing=params.spacing)
-        # the cascade's first stage: no forward shifts, no refinement
-        self.quick = self.settings._replace(shifts=(0.0,), iterations=0)
+        self.settings = matcher_settings(params)
+        # the cascade's first stage: no shifts, no refinement
+        self.quick = self.settings._replace(shifts=(0.0,), sideways=(), iterations=0)
         self._targets: OrderedDict[int, _Keyframe] = OrderedDict()  # derived, never saved
         self.keyframes: KeyframeStore | None = None  # made by the first keyframe
         self.born = np.zeros(0)  # creation time by local receptor id (NaN: unknown)
