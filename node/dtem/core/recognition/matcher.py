@@ -62,10 +62,11 @@ class MatcherSettings(NamedTuple):
     """A query point within this distance (m) of the target after alignment is an inlier."""
     spacing: float = 0.1
     """The target is thinned to this spacing (m) to count its side of the overlap."""
-    coarse_spacing: float = 0.4
+    coarse_spacing: float = 0.5
     """The guesses' coarse iterations run on the query thinned to this (m): with
     five headings and sideways shifts (30 guesses, docs/algorithm.md change
-    13) they are where the time goes, and 0.4 m costs 15 % less than 0.3."""
+    13) they are where the time goes; 0.5 m costs about a quarter less than
+    0.3 m and scores the same."""
     coarse_iterations: int = 4
     iterations: int = 12
     refine_from: float = 0.0
