@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import itertools
 import json
 import math
 import os
@@ -168,46 +167,24 @@ def _base_learner() -> Learner:
     return lrn
 
 
-# a 12 x 8 m room with two boxes, for a map that verifies: walls as segments
-_ROOM = np.array(
-    [((0, 0), (12, 0)), ((12, 0), (12, 8)), ((12, 8), (0, 8)), ((0, 8), (0, 0)),
-     ((4, 3), (5, 3)), ((5, 3), (5, 4)), ((5, 4), (4, 4)), ((4, 4), (4, 3)),
-     ((8, 5), (9, 5)), ((9, 5), (9, 6.5)), ((9, 6.5), (8, 6.5)), ((8, 6.5), (8, 5))],
-    dtype=np.float64,
-)  # fmt: skip
-_BEAMS = np.linspace(-math.pi / 2, math.pi / 2, 181)
-
-
-def _room_scan(x: float, y: float, th: float) -> np.ndarray:
-    """Ranges of a 180° laser at ``(x, y, th)`` in :data:`_ROOM` (30 m: no return)."""
-    a, e = _ROOM[:, 0], _ROOM[:, 1] - _ROOM[:, 0]
-    d = np.stack([np.cos(th + _BEAMS), np.sin(th + _BEAMS)], axis=1)
-    den = -d[:, None, 0] * e[None, :, 1] + d[:, None, 1] * e[None, :, 0]
-    ax, ay = a[None, :, 0] - x, a[None, :, 1] - y
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = (-ax * e[None, :, 1] + ay * e[None, :, 0]) / den
-        u = (d[:, None, 0] * ay - d[:, None, 1] * ax) / den
-    hit = (np.abs(den) > 1e-12) & (t > 0) & (u >= 0) & (u <= 1)
-    ranges: np.ndarray = np.minimum(np.where(hit, t, np.inf).min(axis=1), 30.0)
-    return ranges
-
-
 def _verifying_learner() -> Learner:
     """A ``laser`` map with every kind of recognition state: keyframes,
-    creation times, followed places and a route anchor (six laps of a loop
-    inside :data:`_ROOM`, 2.5 minutes: later laps revisit the first)."""
-    lrn = Learner(modality="laser")
-    corners = [(2, 2), (10, 2), (10, 6), (2, 6), (2, 2)]
-    legs = [(p, q, math.dist(p, q)) for p, q in itertools.pairwise(corners)]
-    for i in range(600):
-        s = (0.125 * i) % 24.0  # 0.5 m/s, 4 scans a second
-        for (x0, y0), (x1, y1), length in legs:
-            if s <= length:
-                f = s / length
-                pose = (x0 + (x1 - x0) * f, y0 + (y1 - y0) * f, math.atan2(y1 - y0, x1 - x0))
-                break
-            s -= length
-        lrn.feed_sample(0.25 * i, _room_scan(*pose), pose)
+    creation times, followed places and a route anchor (2.5 minutes of the
+    simulator's ``loop`` world: later laps revisit the first)."""
+    from dtem.tools.sim import SimConfig, simulate
+
+    cfg = SimConfig(duration=150.0)
+    p = Params()
+    laser = p.modalities["laser"]
+    assert laser.recognition is not None
+    # the simulated laser reads its range where nothing is hit: no return
+    rec = laser.recognition.model_copy(update={"max_range": cfg.laser_range})
+    laser = laser.model_copy(update={"recognition": rec})
+    lrn = Learner(
+        p.model_copy(update={"modalities": {**p.modalities, "laser": laser}}), modality="laser"
+    )
+    for t, x, pose in simulate("loop", cfg).steps(["laser"]):
+        lrn.feed_sample(t, x["laser"], pose)
     return lrn
 
 
@@ -228,15 +205,24 @@ def base(name: str) -> Any:
     return _BASE[name]
 
 
+def _as_array(a: np.ndarray) -> dict[str, Any]:
+    """An array as a snapshot body holds it (little-endian bytes, dtype, shape)."""
+    a = np.ascontiguousarray(a)
+    a = a.astype(a.dtype.newbyteorder("<"))
+    return {"dtype": a.dtype.str, "shape": list(a.shape), "data": a.tobytes()}
+
+
+def _from_array(d: dict[str, Any]) -> np.ndarray:
+    return np.frombuffer(d["data"], dtype=d["dtype"]).reshape(d["shape"]).copy()
+
+
 def resign(snapshot: bytes, arrays: dict[str, np.ndarray] | None = None, **state: Any) -> bytes:
     """``snapshot`` with some arrays and body fields replaced, its checksum
     made valid again: what a writer that means harm would send."""
     doc = msgpack.unpackb(snapshot, raw=False)
     body = msgpack.unpackb(doc["body"], raw=False)
     for name, a in (arrays or {}).items():
-        a = np.ascontiguousarray(a)
-        a = a.astype(a.dtype.newbyteorder("<"))
-        body["arrays"][name] = {"dtype": a.dtype.str, "shape": list(a.shape), "data": a.tobytes()}
+        body["arrays"][name] = _as_array(a)
     body.update(state)
     doc["body"] = _packb(body)
     doc["crc32"] = zlib.crc32(doc["body"])
@@ -245,8 +231,7 @@ def resign(snapshot: bytes, arrays: dict[str, np.ndarray] | None = None, **state
 
 def snapshot_array(snapshot: bytes, name: str) -> np.ndarray:
     body = msgpack.unpackb(msgpack.unpackb(snapshot, raw=False)["body"], raw=False)
-    a = body["arrays"][name]
-    return np.frombuffer(a["data"], dtype=a["dtype"]).reshape(a["shape"]).copy()
+    return _from_array(body["arrays"][name])
 
 
 @st.composite
@@ -283,16 +268,6 @@ def hostile_snapshot(draw: st.DrawFn) -> bytes:
         return resign(snap, arrays, **state)
     except Exception:  # the header mutation left no body to re-sign
         return snap
-
-
-def _as_array(a: np.ndarray) -> dict[str, Any]:
-    a = np.ascontiguousarray(a)
-    a = a.astype(a.dtype.newbyteorder("<"))
-    return {"dtype": a.dtype.str, "shape": list(a.shape), "data": a.tobytes()}
-
-
-def _from_array(d: dict[str, Any]) -> np.ndarray:
-    return np.frombuffer(d["data"], dtype=d["dtype"]).reshape(d["shape"]).copy()
 
 
 @st.composite
