@@ -45,12 +45,13 @@ F64 = NDArray[np.float64]
 class MatcherSettings(NamedTuple):
     """How hard the matcher tries, and what counts as matched structure."""
 
-    headings: tuple[float, ...] = (0.0, -0.3, 0.3)
-    """Initial heading guesses (radians)."""
+    headings: tuple[float, ...] = (0.0, -0.35, 0.35, -0.7, 0.7)
+    """Initial heading guesses (radians). These defaults are the recognizer's
+    (``RecognitionParams``, docs/algorithm.md change 13)."""
     shifts: tuple[float, ...] = (0.0, -1.5, 1.5)
     """Initial forward shifts (m), each with every heading: a place revisited a
     few metres further along a corridor is beyond the gate from zero."""
-    sideways: tuple[float, ...] = ()
+    sideways: tuple[float, ...] = (-1.5, 1.5)
     """Initial sideways shifts (m, left positive), each with every heading: a
     route driven again a metre or two aside."""
     gate: float = 1.0
