@@ -35,13 +35,19 @@ WALLS = [
 ]
 
 
-def raycast(pose: tuple[float, float, float], beams: int = 361, max_range: float = 30.0):
+# a bare corridor 2 m wide, its ends out of range
+CORRIDOR = [((-40.0, -1.0), (40.0, -1.0)), ((-40.0, 1.0), (40.0, 1.0))]
+
+
+def raycast(
+    pose: tuple[float, float, float], beams: int = 361, max_range: float = 30.0, walls=WALLS
+):
     """Ranges of a laser at ``pose`` over -90° … +90° (first beam rightmost)."""
     x, y, th = pose
     out = np.full(beams, max_range)
     for i, a in enumerate(np.linspace(-math.pi / 2, math.pi / 2, beams)):
         dx, dy = math.cos(th + a), math.sin(th + a)
-        for (ax, ay), (bx, by) in WALLS:
+        for (ax, ay), (bx, by) in walls:
             ex, ey = bx - ax, by - ay
             den = -dx * ey + dy * ex
             if abs(den) < 1e-12:
@@ -94,6 +100,29 @@ def test_a_scan_of_another_room_matches_little() -> None:
     m = match_scans(other, target)
     same = match_scans(thin_points(points(raycast((0.2, 0.1, 0.05))), 0.1), target)
     assert min(m.inliers, m.overlap) < 0.3 * min(same.inliers, same.overlap)
+
+
+def test_a_corridor_match_fixes_no_place_along_it() -> None:
+    """Change 14: a bare corridor aligns a scan anywhere along it, so its
+    match is nearly anisotropic and counts for little; the room's is not."""
+    rng = np.random.default_rng(2)
+    noise = rng.normal(0.0, 0.01, 361)
+    corridor = points(raycast((0.0, 0.0, 0.0), walls=CORRIDOR))
+    along = match_scans(
+        thin_points(points(raycast((4.0, 0.1, 0.0), walls=CORRIDOR) + noise), 0.1), corridor
+    )
+    assert along.inliers >= 0.7 * along.points  # the walls match ...
+    assert along.isotropy < 0.05  # ... and say nothing along them
+    room = match_scans(
+        thin_points(points(raycast((0.5, 0.3, 0.2)) + noise), 0.1), points(raycast((0.0, 0.0, 0.0)))
+    )
+    assert room.isotropy > 0.2  # above the default 0.15: counted in full
+    p = RecognitionParams()
+    assert p.isotropy == 0.15
+    m = Match(80, 100, 90, 0.5, 0.2, 0.1, 0.05)
+    assert evidence(m, 3.0, math.pi / 4, 0.0, p.isotropy) == 26  # a third of 80
+    assert evidence(m._replace(isotropy=0.4), 3.0, math.pi / 4, 0.0, p.isotropy) == 80
+    assert evidence(m, 3.0, math.pi / 4, 0.0, 0.0) == 80  # off
 
 
 def test_matcher_edge_cases() -> None:

@@ -156,6 +156,14 @@ class RecognitionParams(_Frozen):
         description="inliers a conflict costs: a decimetre seen through outweighs this many "
         "decimetres matched (change 9)",
     )
+    isotropy: float = Field(
+        0.15,
+        ge=0.0,
+        le=1.0,
+        description="a match whose matched structure fixes the position less evenly than "
+        "this (the smaller over the larger eigenvalue of its inliers' Σ n nᵀ: near 0 along a "
+        "bare corridor) counts that much less (change 14); 0: off",
+    )
     place_radius: float = Field(
         3.0, gt=0.0, description="a scan aligned further (m) from a keyframe is not at its place"
     )

@@ -13,7 +13,9 @@ Nearest target points are found through a uniform grid over the target
 solves the linearised point-to-line least squares (3×3) with the target's
 normals from neighbouring beams, and rejects pairs beyond a gate that
 shrinks from ``gate`` to ``inlier`` metres. All guesses run a few
-iterations; the best continues to convergence. Pure and deterministic.
+iterations; the best continues to convergence. The match also says how
+evenly its inliers fix the position (:attr:`Match.isotropy`): a corridor's
+two walls align a scan anywhere along it. Pure and deterministic.
 """
 
 from __future__ import annotations
@@ -88,6 +90,12 @@ class Match(NamedTuple):
     dx: float
     dy: float
     dtheta: float
+    isotropy: float = 1.0
+    """How evenly the matched structure fixes the position: the smaller over
+    the larger eigenvalue of ``Σ n nᵀ`` over the inliers' normals ``n`` (of
+    the thinned query, where beam noise has averaged out). Near 0 along a
+    bare corridor (its walls fix nothing along it), 1 where structure faces
+    every way."""
 
 
 def scan_points(ranges: F64, angle_min: float, angle_max: float, max_range: float) -> F64:
@@ -295,6 +303,34 @@ def _reverse_hits(
 
 
 @kernel
+def _isotropy(
+    query: F64, query_normals: F64, target: F64, origin: F64, order: NDArray[np.int64],
+    start: NDArray[np.int64], nx: int, ny: int, cell: float, x: float, y: float, th: float,
+    inlier: float,
+) -> float:  # fmt: skip
+    """:attr:`Match.isotropy` of the query's inliers at ``(x, y, th)``."""
+    c, s = math.cos(th), math.sin(th)
+    sxx = sxy = syy = 0.0
+    for i in range(query.shape[0]):
+        qx = c * query[i, 0] - s * query[i, 1] + x
+        qy = s * query[i, 0] + c * query[i, 1] + y
+        j, _ = _nearest(qx, qy, target, origin, order, start, nx, ny, cell, inlier)
+        if j < 0:
+            continue
+        nxn, nyn = query_normals[i, 0], query_normals[i, 1]
+        if nxn == 0.0 and nyn == 0.0:  # an isolated point holds every direction
+            sxx += 0.5
+            syy += 0.5
+        else:  # a rotation leaves the eigenvalues as they are: the query's frame will do
+            sxx += nxn * nxn
+            sxy += nxn * nyn
+            syy += nyn * nyn
+    # the eigenvalues of [[sxx, sxy], [sxy, syy]]: smaller over larger
+    mean, half = 0.5 * (sxx + syy), math.sqrt(0.25 * (sxx - syy) ** 2 + sxy * sxy)
+    return (mean - half) / (mean + half) if mean > 0.0 else 0.0
+
+
+@kernel
 def _match(
     query: F64, sparse: F64, target: F64, normals: F64, origin: F64, order: NDArray[np.int64],
     start: NDArray[np.int64], nx: int, ny: int, cell: float, headings: F64, shifts: F64,
@@ -343,7 +379,9 @@ class Query(NamedTuple):
     points: F64
     """Thinned to ``spacing``: what is aligned and counted."""
     sparse: F64
-    """Thinned to three times that: what the guesses' coarse stage aligns."""
+    """Thinned to ``coarse_spacing``: what the guesses' coarse stage aligns."""
+    normals: F64
+    """Of ``points``: which way the matched structure faces."""
 
 
 class Target(NamedTuple):
@@ -368,10 +406,15 @@ def _points(a: F64) -> F64:
     return p
 
 
+def _link(settings: MatcherSettings) -> float:
+    """Beam neighbours further apart than this (m) are not one surface."""
+    return 4.0 * settings.inlier + 0.2
+
+
 def prepare_query(points: F64, settings: MatcherSettings = DEFAULT_SETTINGS) -> Query:
     """``points`` ``(n, 2)``, already thinned to ``settings.spacing``."""
     q = _points(points)
-    return Query(q, thin_points(q, settings.coarse_spacing))
+    return Query(q, thin_points(q, settings.coarse_spacing), _normals(q, _link(settings)))
 
 
 def prepare_target(points: F64, settings: MatcherSettings = DEFAULT_SETTINGS) -> Target | None:
@@ -379,7 +422,7 @@ def prepare_target(points: F64, settings: MatcherSettings = DEFAULT_SETTINGS) ->
     t = _points(points)
     if t.shape[0] < 3:
         return None
-    normals = _normals(t, 4.0 * settings.inlier + 0.2)
+    normals = _normals(t, _link(settings))
     origin, order, start, nx, ny = _grid(t, settings.cell)
     return Target(t, thin_points(t, settings.spacing), normals, origin, order, start, nx, ny)
 
@@ -391,7 +434,7 @@ def match_prepared(
     prepare the target with the same settings)."""
     q = query.points
     if q.shape[0] < 3 or target is None:
-        return Match(0, int(q.shape[0]), 0, 0.0, 0.0, 0.0)
+        return Match(0, int(q.shape[0]), 0, 0.0, 0.0, 0.0, 0.0)
     s, t = settings, target
     headings = np.asarray(s.headings, dtype=np.float64)
     shifts = np.asarray(s.shifts, dtype=np.float64)
@@ -402,7 +445,11 @@ def match_prepared(
         s.refine_from,
     )  # fmt: skip
     back = _reverse_hits(q, t.thinned, x, y, th, s.inlier)
-    return Match(int(hits), int(q.shape[0]), int(back), float(x), float(y), float(th))
+    iso = _isotropy(
+        q, query.normals, t.points, t.origin, t.order, t.start, t.nx, t.ny, s.cell, x, y, th,
+        s.inlier,
+    )  # fmt: skip
+    return Match(int(hits), int(q.shape[0]), int(back), float(x), float(y), float(th), float(iso))
 
 
 def match_scans(query: F64, target: F64, settings: MatcherSettings = DEFAULT_SETTINGS) -> Match:

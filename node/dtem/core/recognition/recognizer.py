@@ -100,14 +100,20 @@ OFF_PLACE = 0.25
 """What is left of a match's evidence when the scan lies outside the place."""
 
 
-def evidence(m: Match, radius: float, heading: float, against: float = 0.0) -> int:
+def evidence(
+    m: Match, radius: float, heading: float, against: float = 0.0, isotropy: float = 0.0
+) -> int:
     """Matched structure, counted from both sides, less ``against`` (the
     weighted conflicts, :func:`.free_space.conflicts`); a quarter of it where
     the alignment puts the scan further than ``radius`` metres or ``heading``
-    radians from the keyframe (a neighbouring place, not this one)."""
+    radians from the keyframe (a neighbouring place, not this one); scaled by
+    ``m.isotropy / isotropy`` where that is below 1 (a corridor's walls match
+    anywhere along it: they do not say which place of it this is)."""
     e = max(0, int(min(m.inliers, m.overlap) - against))
     if math.hypot(m.dx, m.dy) > radius or abs(m.dtheta) > heading:
-        return int(e * OFF_PLACE)
+        e = int(e * OFF_PLACE)
+    if m.isotropy < isotropy:
+        e = int(e * m.isotropy / isotropy)
     return e
 
 
@@ -125,7 +131,7 @@ def scored(
             query, query_horizon, target, target_horizon, (m.dx, m.dy, m.dtheta),
             p.angle_min, p.angle_max, p.free_space_margin,
         )  # fmt: skip
-    return evidence(m, p.place_radius, p.place_heading, against)
+    return evidence(m, p.place_radius, p.place_heading, against, p.isotropy)
 
 
 def matcher_settings(p: RecognitionParams) -> MatcherSettings:
