@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from dtem.cli import main
-from dtem.core import Params
+from dtem.core import Params, ParamsError
 
 
 def test_defaults_round_trip_as_a_params_file(
@@ -33,3 +33,42 @@ def test_a_bad_file_gives_one_clear_line(
     err = capsys.readouterr().err.strip()
     assert "\n" not in err
     assert "c_a: Input should be greater than 0" in err and "bogus" in err
+
+
+def test_a_file_changes_only_what_it_names(tmp_path: Path) -> None:
+    """A partial file keeps every default it does not name, inside a modality too
+    (it used to replace the whole modality, and every modality it left out)."""
+    f = tmp_path / "p.json"
+    f.write_text(
+        json.dumps(
+            {
+                "c_a": 4.0,
+                "modalities": {
+                    "laser": {"recognition": {"confirm": 15, "headings": [0.0]}},
+                    "sonar": {"recognition": None},
+                    "lidar3d": {"clustering": {"radius": 0.3}},
+                },
+            }
+        )
+    )
+    got, d = Params.from_file(f), Params()
+    assert got.c_a == 4.0 and got.alpha_high == d.alpha_high
+    laser, dl = got.modality("laser"), d.modality("laser")
+    assert dl.recognition is not None and laser.recognition is not None
+    assert laser.recognition == dl.recognition.model_copy(
+        update={"confirm": 15, "headings": (0.0,)}
+    )
+    assert (laser.preprocess, laser.clustering) == (dl.preprocess, dl.clustering)
+    assert got.modality("sonar").recognition is None
+    assert got.modality("sonar").clustering == d.modality("sonar").clustering
+    assert got.modality("laser_right") == d.modality("laser_right")  # not named: as it was
+    new = got.modality("lidar3d")  # no defaults of its own: from default_modality
+    assert new.clustering.radius == 0.3
+    assert new.preprocess == d.default_modality.preprocess
+    # a bad value inside a named modality is still one clear error
+    f.write_text('{"modalities": {"laser": {"recognition": {"confirm": 0}}}}')
+    with pytest.raises(ParamsError, match=r"modalities\.laser\.recognition\.confirm"):
+        Params.from_file(f)
+    f.write_text('{"modalities": 3}')
+    with pytest.raises(ParamsError, match="modalities"):
+        Params.from_file(f)

@@ -4,6 +4,9 @@ Without arguments it prints the defaults (ALGORITHM §3.2, and the measured
 per-modality settings of ``docs/results.md``); with ``--params FILE`` the
 parameters that file gives. The output is itself a valid ``--params`` file:
 edit a copy and pass it to ``dtem replay``, ``dtem node`` or ``dtem demo``.
+A file needs to name only what it changes, e.g.
+``{"modalities": {"laser": {"recognition": {"confirm": 15}}}}``: everything
+it leaves out, in a modality it names too, keeps its default.
 ``--modality NAME`` prints only the preprocessing and clustering that
 modality gets.
 """

@@ -249,7 +249,8 @@ class Params(_Frozen):
     ``modalities`` overrides ``default_modality`` per modality name; its
     default holds measured settings for ``laser``, ``laser_left``,
     ``laser_right`` and ``sonar`` (:func:`default_modalities`). Passing
-    ``modalities`` replaces that whole mapping.
+    ``modalities`` here replaces that whole mapping; a file read by
+    :meth:`from_file` changes only what it names.
     """
 
     # receptor dynamics
@@ -329,10 +330,17 @@ class Params(_Frozen):
 
     @classmethod
     def from_file(cls, path: str | Path) -> Params:
-        """Read parameters from a JSON file; raise :class:`ParamsError` if invalid."""
+        """Read parameters from a JSON file; raise :class:`ParamsError` if invalid.
+
+        The file names only what it changes: each value it gives replaces the
+        default's, and a modality it names keeps its other defaults (a name
+        without defaults starts from ``default_modality``), so
+        ``{"modalities": {"laser": {"recognition": {"confirm": 15}}}}`` changes
+        one number. ``dtem params`` writes the complete set.
+        """
         try:
             text = Path(path).read_text(encoding="utf-8")
-            return cls.model_validate(json.loads(text))
+            return cls.model_validate(_over_defaults(json.loads(text)))
         except ValidationError as exc:
             why = "; ".join(
                 f"{'.'.join(str(p) for p in e['loc']) or 'params'}: {e['msg']}"
@@ -341,3 +349,27 @@ class Params(_Frozen):
             raise ParamsError(f"{path}: {why}") from exc
         except (OSError, ValueError) as exc:
             raise ParamsError(f"{path}: {exc}") from exc
+
+
+def _over_defaults(given: object) -> object:
+    """``given`` (parsed JSON of :class:`Params`) laid over the defaults, key by key."""
+    if not isinstance(given, dict):
+        return given  # not an object: model_validate says what is wrong
+    base = Params().model_dump(mode="json")
+    out = _laid_over(base, {k: v for k, v in given.items() if k != "modalities"})
+    named = given.get("modalities")
+    if isinstance(named, dict):
+        out["modalities"] = dict(base["modalities"])
+        for name, mod in named.items():
+            start = base["modalities"].get(name, out["default_modality"])
+            out["modalities"][name] = _laid_over(start, mod)
+    elif "modalities" in given:
+        out["modalities"] = named  # not an object: model_validate says what is wrong
+    return out
+
+
+def _laid_over(base: object, given: object) -> object:
+    """``given`` over ``base``: objects merged key by key, anything else replaced."""
+    if isinstance(base, dict) and isinstance(given, dict):
+        return {**base, **{k: _laid_over(base.get(k), v) for k, v in given.items()}}
+    return given
