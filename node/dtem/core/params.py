@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
@@ -355,16 +355,18 @@ def _over_defaults(given: object) -> object:
     """``given`` (parsed JSON of :class:`Params`) laid over the defaults, key by key."""
     if not isinstance(given, dict):
         return given  # not an object: model_validate says what is wrong
-    base = Params().model_dump(mode="json")
-    out = _laid_over(base, {k: v for k, v in given.items() if k != "modalities"})
+    base: dict[str, Any] = Params().model_dump(mode="json")
+    out = {**base, **{k: _laid_over(base.get(k), v) for k, v in given.items()}}
     named = given.get("modalities")
     if isinstance(named, dict):
-        out["modalities"] = dict(base["modalities"])
-        for name, mod in named.items():
-            start = base["modalities"].get(name, out["default_modality"])
-            out["modalities"][name] = _laid_over(start, mod)
-    elif "modalities" in given:
-        out["modalities"] = named  # not an object: model_validate says what is wrong
+        defaults: dict[str, Any] = base["modalities"]
+        out["modalities"] = {
+            **defaults,
+            **{
+                name: _laid_over(defaults.get(name, out["default_modality"]), mod)
+                for name, mod in named.items()
+            },
+        }
     return out
 
 
