@@ -422,9 +422,18 @@ def test_damaged_keyframes_are_refused() -> None:
         doc_ = {**doc, "body": packed, "crc32": zlib.crc32(packed)}
         return msgpack.packb(doc_, use_bin_type=True)
 
-    with pytest.raises(CorruptSnapshotError, match="tracked places"):
-        Learner.from_bytes(with_recognition(track=[10**6]))
-    for anchor in ([10**6, 1.0, 0.5], [0, float("nan"), 0.5], [0, 1.0, 2.0], [0, 1.0], "x"):
+    for track in ([10**6], [True]):  # a bool is no receptor id, though Python calls True 1
+        with pytest.raises(CorruptSnapshotError, match="tracked places"):
+            Learner.from_bytes(with_recognition(track=track))
+    bad = (
+        [10**6, 1.0, 0.5],
+        [0, float("nan"), 0.5],
+        [0, 1.0, 2.0],
+        [0, 1.0],
+        "x",
+        [True, 1.0, 0.5],
+    )
+    for anchor in bad:
         with pytest.raises(CorruptSnapshotError, match="route anchor"):
             Learner.from_bytes(with_recognition(anchor=anchor))
     # a version-3 map from before change 12 has no anchor: it loads, following no route

@@ -209,9 +209,7 @@ def _recognition(saved: Any, arrays: dict[str, np.ndarray]) -> RecognitionState 
     nlocal = int(arrays["gs"][g.G_NLOCAL])
     if born.ndim != 1 or born.dtype != np.float64:
         raise CorruptSnapshotError("snapshot receptor creation times are damaged")
-    if not isinstance(track, list) or not all(
-        isinstance(r, int) and 0 <= r < nlocal for r in track
-    ):
+    if not isinstance(track, list) or not all(_is_id(r) and 0 <= r < nlocal for r in track):
         raise CorruptSnapshotError("snapshot tracked places are not receptors of the map")
     kf = None
     if saved["keyframes"] is not None:
@@ -228,6 +226,11 @@ def _recognition(saved: Any, arrays: dict[str, np.ndarray]) -> RecognitionState 
     return RecognitionState(kf, beams, born, list(track), anchor)
 
 
+def _is_id(x: object) -> bool:
+    """A receptor id as msgpack gives it: an int, and not a bool (True is 1 to Python)."""
+    return isinstance(x, int) and not isinstance(x, bool)
+
+
 def _anchor(saved: Any, nlocal: int) -> tuple[int, float, float] | None:
     """The place confirmed last: ``[receptor, time, confidence]`` or None."""
     if saved is None:
@@ -235,7 +238,7 @@ def _anchor(saved: Any, nlocal: int) -> tuple[int, float, float] | None:
     if (
         not isinstance(saved, list)
         or len(saved) != 3
-        or not isinstance(saved[0], int)
+        or not _is_id(saved[0])
         or not 0 <= saved[0] < nlocal
         or not all(isinstance(x, float) and math.isfinite(x) for x in saved[1:])
         or not 0.0 <= saved[2] <= 1.0
