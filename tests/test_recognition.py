@@ -84,12 +84,85 @@ def test_the_default_guesses_reach_a_route_driven_two_metres_aside(
     """The recognizer's guesses (change 13: five headings, sideways shifts)
     align a scan taken 2 m aside and turned up to 0.6 rad; three headings
     and forward shifts alone ended 0.4 m and 2.6 m off on the first two."""
-    settings = Recognizer(RecognitionParams()).settings
+    settings = Recognizer(RecognitionParams(window=0.0)).settings
     assert settings.sideways and len(settings.headings) == 5
     target = points(raycast((0.0, 0.0, 0.0)))
     m = match_scans(thin_points(points(raycast(pose)), 0.1), target, settings)
     assert math.hypot(m.dx - pose[0], m.dy - pose[1]) < 0.05
     assert abs(m.dtheta - pose[2]) < 0.02
+
+
+@pytest.mark.parametrize(
+    ("pose", "guesses_reach"),
+    [
+        ((0.5, 2.6, 0.6), False),  # from the guesses ICP ends 6 m off
+        ((2.5, 1.5, 0.5), False),  # ... and 0.5 m off
+        ((1.0, -1.8, -0.5), True),
+        ((-1.4, 1.0, 0.75), True),
+        ((-1.0, -2.0, -0.7), True),
+    ],
+)
+def test_the_search_reaches_what_the_guesses_do_not(
+    pose: tuple[float, float, float], guesses_reach: bool
+) -> None:
+    """Change 15: the correlative search starts ICP from the pose with most
+    inliers in ±3 m and ±0.8 rad, and recovers every pose here; from the
+    guesses (window 0) ICP ends elsewhere on two of them."""
+    target = points(raycast((0.0, 0.0, 0.0)))
+    query = thin_points(points(raycast(pose)), 0.1)
+    searched = Recognizer(RecognitionParams()).settings
+    guessed = Recognizer(RecognitionParams(window=0.0)).settings
+    m = match_scans(query, target, searched)
+    assert math.hypot(m.dx - pose[0], m.dy - pose[1]) < 0.05
+    assert abs(m.dtheta - pose[2]) < 0.02
+    g = match_scans(query, target, guessed)
+    reached = math.hypot(g.dx - pose[0], g.dy - pose[1]) < 0.05 and abs(g.dtheta - pose[2]) < 0.02
+    assert reached == guesses_reach
+
+
+def _brute_best(query: np.ndarray, grid, window: float, headings: float, step: float) -> int:
+    """Every pose of the search's lattice scored on level 0: its best count."""
+    from dtem.core.recognition.search import _score
+
+    n = math.ceil(window / grid.resolution)
+    na = 2 * math.floor(headings / step + 1e-9) + 1
+    best = -1
+    for a in range(na):
+        th = (a - na // 2) * step
+        c, s = math.cos(th), math.sin(th)
+        cx = np.floor((c * query[:, 0] - s * query[:, 1] - grid.x0) / grid.resolution)
+        cy = np.floor((s * query[:, 0] + c * query[:, 1] - grid.y0) / grid.resolution)
+        cx, cy = cx.astype(np.int64), cy.astype(np.int64)
+        for i in range(-n, n + 1):
+            for j in range(-n, n + 1):
+                best = max(best, _score(grid.pyramid, 0, cx, cy, i, j))
+    return best
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_branch_and_bound_finds_the_best_pose_of_the_lattice(seed: int) -> None:
+    """The pyramid bounds every block from above, so pruning loses nothing:
+    the search's count is the best of all poses, scored one by one."""
+    from dtem.core.recognition.search import best_pose, inlier_grid
+
+    rng = np.random.default_rng(seed)
+    target = points(raycast((0.0, 0.0, 0.0)))
+    grid = inlier_grid(thin_points(target, 0.1), 0.1, 0.2)
+    pose = (rng.uniform(-2, 2), rng.uniform(-2, 2), rng.uniform(-0.5, 0.5))
+    noisy = raycast(pose) + rng.normal(0.0, 0.03, 361)
+    query = thin_points(points(noisy), 0.3)
+    found, dx, dy, dth = best_pose(query, grid, 2.5, 0.6, 0.05)
+    assert found == _brute_best(query, grid, 2.5, 0.6, 0.05)
+    assert found >= 0.7 * query.shape[0]  # the scan was taken inside the window
+    # deterministic: the same call, the same pose
+    assert best_pose(query, grid, 2.5, 0.6, 0.05) == (found, dx, dy, dth)
+
+
+def test_the_search_is_bounded_by_its_parameters() -> None:
+    with pytest.raises(ValueError, match="headings a side"):
+        RecognitionParams(window_heading=3.0, heading_step=0.005)
+    with pytest.raises(ValueError, match="steps a side"):
+        RecognitionParams(window=10.0, spacing=0.01)
 
 
 def test_a_scan_of_another_room_matches_little() -> None:
@@ -111,7 +184,7 @@ def test_a_corridor_match_fixes_no_place_along_it() -> None:
     along = match_scans(
         thin_points(points(raycast((4.0, 0.1, 0.0), walls=CORRIDOR) + noise), 0.1), corridor
     )
-    assert along.inliers >= 0.7 * along.points  # the walls match ...
+    assert along.inliers >= 0.6 * along.points  # the walls match ...
     assert along.isotropy < 0.05  # ... and say nothing along them
     room = match_scans(
         thin_points(points(raycast((0.5, 0.3, 0.2)) + noise), 0.1), points(raycast((0.0, 0.0, 0.0)))

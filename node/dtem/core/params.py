@@ -120,23 +120,38 @@ class RecognitionParams(_Frozen):
         description="candidates the full matcher verifies: all of them up to this many, "
         "else the quick matcher's best this many",
     )
+    window: float = Field(
+        3.0,
+        ge=0.0,
+        le=10.0,
+        description="the scan matcher starts from the pose with most inliers with the scan "
+        "moved up to this far (m, along each axis) and turned up to window_heading "
+        "(change 15); 0: from the guesses (headings × shifts, sideways) instead",
+    )
+    window_heading: float = Field(
+        0.8, ge=0.0, le=math.pi, description="the search's widest turn (radians)"
+    )
+    heading_step: float = Field(
+        0.05, ge=0.005, le=1.0, description="the search's step between headings (radians)"
+    )
     headings: tuple[float, ...] = Field(
         (0.0, -0.35, 0.35, -0.7, 0.7),
         min_length=1,
         max_length=16,
-        description="the scan matcher's initial heading guesses (radians), each with every "
-        "shift (change 13)",
+        description="the quick matcher's heading guesses (radians), and the full one's with "
+        "window 0, each with every shift (change 13)",
     )
     shifts: tuple[float, ...] = Field(
         (0.0, -1.5, 1.5),
         max_length=16,
-        description="its initial forward shifts (m): a place revisited further along a corridor",
+        description="with window 0, the initial forward shifts (m): a place revisited "
+        "further along a corridor",
     )
     sideways: tuple[float, ...] = Field(
         (-1.5, 1.5),
         max_length=16,
-        description="its initial sideways shifts (m, left positive): a route driven again a "
-        "metre or two aside (change 13)",
+        description="with window 0, the initial sideways shifts (m, left positive): a route "
+        "driven again a metre or two aside (change 13)",
     )
     inlier: float = Field(0.15, gt=0.0, description="a matched point lies this close (m)")
     spacing: float = Field(0.1, gt=0.0, description="the scan is thinned to this spacing (m)")
@@ -183,6 +198,11 @@ class RecognitionParams(_Frozen):
         for name, values, bound in guesses:
             if not all(math.isfinite(v) and abs(v) <= bound for v in values):
                 raise ValueError(f"{name} must be finite and within ±{bound:g}")
+        if self.window_heading / self.heading_step > 200:
+            # the search scores every heading: bounded work a match
+            raise ValueError("window_heading / heading_step must be at most 200 headings a side")
+        if self.window / self.spacing > 200:
+            raise ValueError("window / spacing must be at most 200 steps a side")
         return self
 
 

@@ -1,4 +1,4 @@
-"""A 2D scan matcher: point-to-line ICP from several heading guesses.
+"""A 2D scan matcher: point-to-line ICP from a correlative search, or from guesses.
 
 Geometric verification of a place hypothesis (docs/algorithm.md, change 6):
 the current scan (the *query*) is aligned to the keyframe of a candidate
@@ -12,8 +12,11 @@ Nearest target points are found through a uniform grid over the target
 (cells of the gate's size, built per call in O(points)); each iteration
 solves the linearised point-to-line least squares (3×3) with the target's
 normals from neighbouring beams, and rejects pairs beyond a gate that
-shrinks from ``gate`` to ``inlier`` metres. All guesses run a few
-iterations; the best continues to convergence. The match also says how
+shrinks from ``gate`` to ``inlier`` metres. ICP starts from the pose
+with most inliers within ``window`` metres and ``window_heading`` radians
+(:mod:`.search`, docs/algorithm.md change 15); with ``window`` 0 from the
+best of several guesses instead (headings × shifts, each run a few
+iterations), as the cascade's quick first stage does. The match also says how
 evenly its inliers fix the position (:attr:`Match.isotropy`): a corridor's
 two walls align a scan anywhere along it. Pure and deterministic.
 """
@@ -27,6 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .._jit import kernel
+from .search import InlierGrid, best_pose, inlier_grid
 
 __all__ = [
     "Match",
@@ -47,9 +51,16 @@ F64 = NDArray[np.float64]
 class MatcherSettings(NamedTuple):
     """How hard the matcher tries, and what counts as matched structure."""
 
+    window: float = 3.0
+    """ICP starts from the pose with most inliers with the query moved up to
+    this far (m, along each axis) and turned up to ``window_heading``; 0: from
+    the guesses below instead. These defaults are the recognizer's
+    (``RecognitionParams``, docs/algorithm.md changes 13 and 15)."""
+    window_heading: float = 0.8
+    heading_step: float = 0.05
+    """The search's headings (rad); its translations step by ``spacing``."""
     headings: tuple[float, ...] = (0.0, -0.35, 0.35, -0.7, 0.7)
-    """Initial heading guesses (radians). These defaults are the recognizer's
-    (``RecognitionParams``, docs/algorithm.md change 13)."""
+    """Initial heading guesses (radians), where ``window`` is 0."""
     shifts: tuple[float, ...] = (0.0, -1.5, 1.5)
     """Initial forward shifts (m), each with every heading: a place revisited a
     few metres further along a corridor is beyond the gate from zero."""
@@ -66,10 +77,11 @@ class MatcherSettings(NamedTuple):
     spacing: float = 0.1
     """The target is thinned to this spacing (m) to count its side of the overlap."""
     coarse_spacing: float = 0.5
-    """The guesses' coarse iterations run on the query thinned to this (m): with
-    five headings and sideways shifts (30 guesses, docs/algorithm.md change
-    13) they are where the time goes; 0.5 m costs about a quarter less than
-    0.3 m and scores the same."""
+    """The search, or the guesses' coarse iterations, run on the query thinned
+    to this (m): they are where the time goes. For the guesses (30 of them,
+    docs/algorithm.md change 13) 0.5 m cost about a quarter less than 0.3 m
+    and scored the same; the search at 0.5 m half what it costs at 0.2 m,
+    within 0.002 AUC-PR (change 15)."""
     coarse_iterations: int = 4
     iterations: int = 12
     refine_from: float = 0.0
@@ -385,8 +397,9 @@ class Query(NamedTuple):
 
 
 class Target(NamedTuple):
-    """A keyframe made ready to be matched against: its points, their normals
-    and the grid that finds the nearest of them (all derived, cacheable)."""
+    """A keyframe made ready to be matched against: its points, their normals,
+    the grid that finds the nearest of them and the search's grid of inlier
+    cells (all derived, cacheable)."""
 
     points: F64
     thinned: F64
@@ -397,6 +410,9 @@ class Target(NamedTuple):
     start: NDArray[np.int64]
     nx: int
     ny: int
+    inliers: InlierGrid | None
+    """For the correlative search (None where ``window`` is 0): the cells
+    within ``inlier`` of the thinned points, plus half a cell."""
 
 
 def _points(a: F64) -> F64:
@@ -424,7 +440,11 @@ def prepare_target(points: F64, settings: MatcherSettings = DEFAULT_SETTINGS) ->
         return None
     normals = _normals(t, _link(settings))
     origin, order, start, nx, ny = _grid(t, settings.cell)
-    return Target(t, thin_points(t, settings.spacing), normals, origin, order, start, nx, ny)
+    thinned = thin_points(t, settings.spacing)
+    cells = None
+    if settings.window > 0.0:
+        cells = inlier_grid(thinned, settings.spacing, settings.inlier + 0.5 * settings.spacing)
+    return Target(t, thinned, normals, origin, order, start, nx, ny, cells)
 
 
 def match_prepared(
@@ -436,14 +456,22 @@ def match_prepared(
     if q.shape[0] < 3 or target is None:
         return Match(0, int(q.shape[0]), 0, 0.0, 0.0, 0.0, 0.0)
     s, t = settings, target
-    headings = np.asarray(s.headings, dtype=np.float64)
-    shifts = np.asarray(s.shifts, dtype=np.float64)
-    sideways = np.asarray(s.sideways, dtype=np.float64).reshape(-1)
-    hits, x, y, th = _match(
-        q, query.sparse, t.points, t.normals, t.origin, t.order, t.start, t.nx, t.ny, s.cell,
-        headings, shifts, sideways, s.gate, s.inlier, s.coarse_iterations, s.iterations,
-        s.refine_from,
-    )  # fmt: skip
+    if s.window > 0.0 and t.inliers is not None and query.sparse.shape[0] > 0:
+        _, x0, y0, th0 = best_pose(query.sparse, t.inliers, s.window, s.window_heading,
+                                   s.heading_step)  # fmt: skip
+        x, y, th, hits = _icp(
+            q, t.points, t.normals, t.origin, t.order, t.start, t.nx, t.ny, s.cell,
+            x0, y0, th0, 0.5 * s.gate, s.inlier, s.iterations,
+        )  # fmt: skip
+    else:
+        headings = np.asarray(s.headings, dtype=np.float64)
+        shifts = np.asarray(s.shifts, dtype=np.float64)
+        sideways = np.asarray(s.sideways, dtype=np.float64).reshape(-1)
+        hits, x, y, th = _match(
+            q, query.sparse, t.points, t.normals, t.origin, t.order, t.start, t.nx, t.ny, s.cell,
+            headings, shifts, sideways, s.gate, s.inlier, s.coarse_iterations, s.iterations,
+            s.refine_from,
+        )  # fmt: skip
     back = _reverse_hits(q, t.thinned, x, y, th, s.inlier)
     iso = _isotropy(
         q, query.normals, t.points, t.origin, t.order, t.start, t.nx, t.ny, s.cell, x, y, th,

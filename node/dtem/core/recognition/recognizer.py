@@ -60,6 +60,8 @@ F64 = NDArray[np.float64]
 SOURCES = ("wave", "cluster", "appearance", "track", "recent", "route")
 _TRACK_KEPT = 2  # confirmed places followed at the next event
 _TARGETS_CACHED = 256  # prepared keyframes kept: the same few recur event after event
+_TARGETS_BYTES = 32 << 20  # ... and at most this much of their search grids (a 360° scan
+# of a 30 m hall makes a grid of 2 MB)
 
 
 class _Keyframe(NamedTuple):
@@ -68,6 +70,11 @@ class _Keyframe(NamedTuple):
     target: Target | None
     horizon: F64
     """How far each of its beams saw free (:func:`.free_space.horizon`)."""
+
+
+def _grid_bytes(k: _Keyframe) -> int:
+    t = k.target
+    return 0 if t is None or t.inliers is None else int(t.inliers.pyramid.nbytes)
 
 
 class _Scan(NamedTuple):
@@ -137,6 +144,7 @@ def scored(
 def matcher_settings(p: RecognitionParams) -> MatcherSettings:
     """The scan matcher as ``p`` sets it: its guesses and what counts as matched."""
     return MatcherSettings(
+        window=p.window, window_heading=p.window_heading, heading_step=p.heading_step,
         headings=p.headings, shifts=p.shifts, sideways=p.sideways, inlier=p.inlier,
         spacing=p.spacing,
     )  # fmt: skip
@@ -163,9 +171,10 @@ class Recognizer:
     def __init__(self, params: RecognitionParams) -> None:
         self.p = params
         self.settings = matcher_settings(params)
-        # the cascade's first stage: no shifts, no refinement
-        self.quick = self.settings._replace(shifts=(0.0,), sideways=(), iterations=0)
+        # the cascade's first stage: the headings alone, no search, no refinement
+        self.quick = self.settings._replace(window=0.0, shifts=(0.0,), sideways=(), iterations=0)
         self._targets: OrderedDict[int, _Keyframe] = OrderedDict()  # derived, never saved
+        self._target_bytes = 0  # of their search grids
         self.keyframes: KeyframeStore | None = None  # made by the first keyframe
         self.born = np.zeros(0)  # creation time by local receptor id (NaN: unknown)
         self.track: list[int] = []  # receptors confirmed at the last event
@@ -315,8 +324,11 @@ class Recognizer:
         k = cache[receptor] = _Keyframe(
             prepare_target(pts, self.settings), horizon(ranges, p.max_range)
         )
-        if len(cache) > _TARGETS_CACHED:
-            cache.popitem(last=False)
+        self._target_bytes += _grid_bytes(k)
+        while len(cache) > _TARGETS_CACHED or (
+            self._target_bytes > _TARGETS_BYTES and len(cache) > 1
+        ):
+            self._target_bytes -= _grid_bytes(cache.popitem(last=False)[1])
         return k
 
     def _evidence(self, scan: _Scan, keyframe: _Keyframe, quick: bool) -> tuple[int, Match]:
