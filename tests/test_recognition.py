@@ -132,10 +132,10 @@ def _brute_best(query: np.ndarray, grid, window: float, headings: float, step: f
         c, s = math.cos(th), math.sin(th)
         cx = np.floor((c * query[:, 0] - s * query[:, 1] - grid.x0) / grid.resolution)
         cy = np.floor((s * query[:, 0] + c * query[:, 1] - grid.y0) / grid.resolution)
-        cx, cy = cx.astype(np.int64), cy.astype(np.int64)
+        cx, cy = cx.astype(np.int64)[None], cy.astype(np.int64)[None]
         for i in range(-n, n + 1):
             for j in range(-n, n + 1):
-                best = max(best, _score(grid.pyramid, 0, cx, cy, i, j))
+                best = max(best, _score(grid.pyramid, 0, cx, cy, 0, i, j))
     return best
 
 

@@ -94,15 +94,15 @@ def inlier_grid(points: F64, resolution: float, reach: float) -> InlierGrid:
 
 @kernel
 def _score(pyramid: NDArray[np.uint8], h: int, cx: NDArray[np.int64], cy: NDArray[np.int64],
-           i: int, j: int) -> int:  # fmt: skip
-    """Points of a rotation (cells ``cx``, ``cy``) on level ``h`` at translation
+           a: int, i: int, j: int) -> int:  # fmt: skip
+    """Points of rotation ``a`` (cells ``cx[a]``, ``cy[a]``) on level ``h`` at translation
     cell ``(i, j)``. A block that starts left of (or below) the grid but
     reaches into it is bounded by the grid's first block: still from above."""
     ny, nx = pyramid.shape[1], pyramid.shape[2]
     size = 1 << h
     s = 0
-    for k in range(cx.shape[0]):
-        x, y = cx[k] + i, cy[k] + j
+    for k in range(cx.shape[1]):
+        x, y = cx[a, k] + i, cy[a, k] + j
         if x < 0 < x + size:
             x = 0
         if y < 0 < y + size:
@@ -163,7 +163,7 @@ def _search(
             for bj in range(per):
                 i, j = -n + bi * step, -n + bj * step
                 sa[r], si[r], sj[r], sh[r] = a, i, j, levels
-                bounds[r] = _score(pyramid, levels, cxs[a], cys[a], i, j)
+                bounds[r] = _score(pyramid, levels, cxs, cys, a, i, j)
                 r += 1
     # ascending: the best is popped first, and of equal bounds the one nearest no motion
     keys = np.empty(roots, dtype=np.int64)
@@ -180,6 +180,7 @@ def _search(
     ci = np.empty(4, dtype=np.int64)
     cj = np.empty(4, dtype=np.int64)
     ck = np.empty(4, dtype=np.int64)
+    idx = np.empty(4, dtype=np.int64)
     opened = 0
     while top > 0 and (budget == 0 or opened < budget):
         top -= 1
@@ -199,11 +200,17 @@ def _search(
                 if ii > n or jj > n:
                     continue
                 ci[m], cj[m] = ii, jj
-                cb[m] = _score(pyramid, h - 1, cxs[a], cys[a], ii, jj)
+                cb[m] = _score(pyramid, h - 1, cxs, cys, a, ii, jj)
                 m += 1
-        for x in range(m):
+        for x in range(m):  # sorted ascending by insertion (no allocation: it runs often)
             ck[x] = cb[x] * _NEAR - _distance(a, ci[x], cj[x], na, half)
-        for x in np.argsort(ck[:m], kind="mergesort"):
+            idx[x] = x
+            y = x
+            while y > 0 and ck[idx[y - 1]] > ck[idx[y]]:
+                idx[y - 1], idx[y] = idx[y], idx[y - 1]
+                y -= 1
+        for z in range(m):
+            x = idx[z]
             if cb[x] > best:
                 sa[top], si[top], sj[top], sh[top], sb[top] = a, ci[x], cj[x], h - 1, cb[x]
                 top += 1
