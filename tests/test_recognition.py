@@ -158,6 +158,25 @@ def test_branch_and_bound_finds_the_best_pose_of_the_lattice(seed: int) -> None:
     assert best_pose(query, grid, 2.5, 0.6, 0.05) == (found, dx, dy, dth)
 
 
+def test_a_keyframe_too_wide_for_a_search_grid_is_matched_from_the_guesses() -> None:
+    """A scan spanning kilometres (a huge max_range in a --params file) would
+    make a grid of gigabytes: none is built, and the guesses match it."""
+    from dtem.core.recognition.matcher import match_prepared, prepare_query, prepare_target
+
+    settings = Recognizer(RecognitionParams()).settings
+    room = points(raycast((0.0, 0.0, 0.0)))
+    far = np.vstack([room, [[2000.0, 2000.0], [2000.0, 2000.1], [2000.0, 2000.2]]])
+    target = prepare_target(far, settings)
+    assert target is not None and target.inliers is None
+    assert prepare_target(room, settings).inliers is not None
+    m = match_prepared(
+        prepare_query(thin_points(points(raycast((0.3, 0.2, 0.1))), 0.1), settings),
+        target,
+        settings,
+    )
+    assert math.hypot(m.dx - 0.3, m.dy - 0.2) < 0.05
+
+
 def test_the_search_is_bounded_by_its_parameters() -> None:
     with pytest.raises(ValueError, match="headings a side"):
         RecognitionParams(window_heading=3.0, heading_step=0.005)

@@ -85,9 +85,21 @@ def _pyramid(points: F64, resolution: float, reach: float, levels: int) -> tuple
     return out, x0, y0
 
 
-def inlier_grid(points: F64, resolution: float, reach: float) -> InlierGrid:
+MAX_CELLS = 1 << 21
+"""A grid of more cells a level (a scan spanning more than some 145 m at 0.1 m)
+is not built: the matcher falls back to its guesses rather than allocate
+hundreds of megabytes for one keyframe."""
+
+
+def inlier_grid(points: F64, resolution: float, reach: float) -> InlierGrid | None:
     """The grid of a target's points ``(m, 2)`` (``m ≥ 1``): cells whose centre
-    is within ``reach`` metres of one."""
+    is within ``reach`` metres of one; None beyond :data:`MAX_CELLS`."""
+    span = points.max(axis=0) - points.min(axis=0) + 2.0 * reach
+    if (
+        not np.all(np.isfinite(span))
+        or (span[0] / resolution + 2) * (span[1] / resolution + 2) > MAX_CELLS
+    ):
+        return None
     pyramid, x0, y0 = _pyramid(points, resolution, reach, LEVELS)
     return InlierGrid(pyramid, float(x0), float(y0), resolution)
 
