@@ -209,8 +209,8 @@ def _icp(
     query: F64, target: F64, normals: F64, origin: F64, order: NDArray[np.int64],
     start: NDArray[np.int64], nx: int, ny: int, cell: float,
     x: float, y: float, th: float, gate: float, inlier: float, iterations: int,
-) -> tuple[float, float, float, int]:  # fmt: skip
-    """Point-to-line ICP from ``(x, y, th)``; returns the pose and its inliers."""
+) -> tuple[float, float, float]:  # fmt: skip
+    """Point-to-line ICP from ``(x, y, th)``; returns the pose (:func:`_inliers` counts it)."""
     for it in range(iterations):
         # the gate shrinks geometrically from `gate` to twice `inlier`
         frac = it / max(iterations - 1, 1)
@@ -280,16 +280,7 @@ def _icp(
         th = th + d2
         if abs(d0) + abs(d1) < 1e-4 and abs(d2) < 1e-4 and frac >= 0.5:
             break
-    c, s = math.cos(th), math.sin(th)
-    hits = 0
-    for i in range(query.shape[0]):
-        qx = c * query[i, 0] - s * query[i, 1] + x
-        qy = s * query[i, 0] + c * query[i, 1] + y
-        j, d2 = _nearest(qx, qy, target, origin, order, start, nx, ny, cell, inlier)
-        if j >= 0:
-            hits += 1
-    th = (th + math.pi) % (2.0 * math.pi) - math.pi
-    return x, y, th, hits
+    return x, y, (th + math.pi) % (2.0 * math.pi) - math.pi
 
 
 @kernel
@@ -315,19 +306,25 @@ def _reverse_hits(
 
 
 @kernel
-def _isotropy(
+def _inliers(
     query: F64, query_normals: F64, target: F64, origin: F64, order: NDArray[np.int64],
     start: NDArray[np.int64], nx: int, ny: int, cell: float, x: float, y: float, th: float,
     inlier: float,
-) -> float:  # fmt: skip
-    """:attr:`Match.isotropy` of the query's inliers at ``(x, y, th)``."""
+) -> tuple[int, float]:  # fmt: skip
+    """The query's inliers at ``(x, y, th)`` and their :attr:`Match.isotropy`
+    (0 where ``query_normals`` is empty: the guesses' coarse stage needs only
+    the count)."""
     c, s = math.cos(th), math.sin(th)
+    hits = 0
     sxx = sxy = syy = 0.0
     for i in range(query.shape[0]):
         qx = c * query[i, 0] - s * query[i, 1] + x
         qy = s * query[i, 0] + c * query[i, 1] + y
         j, _ = _nearest(qx, qy, target, origin, order, start, nx, ny, cell, inlier)
         if j < 0:
+            continue
+        hits += 1
+        if query_normals.shape[0] == 0:
             continue
         nxn, nyn = query_normals[i, 0], query_normals[i, 1]
         if nxn == 0.0 and nyn == 0.0:  # an isolated point holds every direction
@@ -339,7 +336,7 @@ def _isotropy(
             syy += nyn * nyn
     # the eigenvalues of [[sxx, sxy], [sxy, syy]]: smaller over larger
     mean, half = 0.5 * (sxx + syy), math.sqrt(0.25 * (sxx - syy) ** 2 + sxy * sxy)
-    return (mean - half) / (mean + half) if mean > 0.0 else 0.0
+    return hits, (mean - half) / (mean + half) if mean > 0.0 else 0.0
 
 
 @kernel
@@ -347,11 +344,12 @@ def _match(
     query: F64, sparse: F64, target: F64, normals: F64, origin: F64, order: NDArray[np.int64],
     start: NDArray[np.int64], nx: int, ny: int, cell: float, headings: F64, shifts: F64,
     sideways: F64, gate: float, inlier: float, coarse: int, iterations: int, refine_from: float,
-) -> tuple[int, float, float, float]:  # fmt: skip
+) -> tuple[float, float, float]:  # fmt: skip
     """The guesses run ``coarse`` iterations on the ``sparse`` query; the one
     with most inliers there is refined on the whole query if they are at
     least ``refine_from`` of its points (most candidates are wrong: this is
-    where the time goes)."""
+    where the time goes). Returns the refined pose."""
+    none = np.zeros((0, 2))
     best_h, best_x, best_y, best_t = -1, 0.0, 0.0, 0.0
     qcx, qcy = sparse[:, 0].mean(), sparse[:, 1].mean()
     tcx, tcy = target[:, 0].mean(), target[:, 1].mean()
@@ -366,20 +364,22 @@ def _match(
                 x0, y0 = -sideways[f - nf] * s, sideways[f - nf] * c
             else:  # the centroids on each other: the scans' structure overlaid
                 x0, y0 = tcx - (c * qcx - s * qcy), tcy - (s * qcx + c * qcy)
-            x, y, th, hits = _icp(
+            x, y, th = _icp(
                 sparse, target, normals, origin, order, start, nx, ny, cell,
                 x0, y0, th0, gate, inlier, coarse,
+            )  # fmt: skip
+            hits, _ = _inliers(
+                sparse, none, target, origin, order, start, nx, ny, cell, x, y, th, inlier
             )  # fmt: skip
             if hits > best_h:
                 best_h, best_x, best_y, best_t = hits, x, y, th
 
     if best_h < refine_from * sparse.shape[0]:
         iterations = 0  # no guess came close: counted where it ended, not refined
-    x, y, th, hits = _icp(
+    return _icp(
         query, target, normals, origin, order, start, nx, ny, cell,
         best_x, best_y, best_t, 0.5 * gate, inlier, iterations,
     )  # fmt: skip
-    return hits, x, y, th
 
 
 DEFAULT_SETTINGS = MatcherSettings()
@@ -459,7 +459,7 @@ def match_prepared(
     if s.window > 0.0 and t.inliers is not None and query.sparse.shape[0] > 0:
         _, x0, y0, th0 = best_pose(query.sparse, t.inliers, s.window, s.window_heading,
                                    s.heading_step)  # fmt: skip
-        x, y, th, hits = _icp(
+        x, y, th = _icp(
             q, t.points, t.normals, t.origin, t.order, t.start, t.nx, t.ny, s.cell,
             x0, y0, th0, 0.5 * s.gate, s.inlier, s.iterations,
         )  # fmt: skip
@@ -467,13 +467,13 @@ def match_prepared(
         headings = np.asarray(s.headings, dtype=np.float64)
         shifts = np.asarray(s.shifts, dtype=np.float64)
         sideways = np.asarray(s.sideways, dtype=np.float64).reshape(-1)
-        hits, x, y, th = _match(
+        x, y, th = _match(
             q, query.sparse, t.points, t.normals, t.origin, t.order, t.start, t.nx, t.ny, s.cell,
             headings, shifts, sideways, s.gate, s.inlier, s.coarse_iterations, s.iterations,
             s.refine_from,
         )  # fmt: skip
     back = _reverse_hits(q, t.thinned, x, y, th, s.inlier)
-    iso = _isotropy(
+    hits, iso = _inliers(
         q, query.normals, t.points, t.origin, t.order, t.start, t.nx, t.ny, s.cell, x, y, th,
         s.inlier,
     )  # fmt: skip
