@@ -142,7 +142,7 @@ def scored(
 
 
 def matcher_settings(p: RecognitionParams) -> MatcherSettings:
-    """The scan matcher as ``p`` sets it: its guesses and what counts as matched."""
+    """The scan matcher as ``p`` sets it: its search, its guesses and what counts as matched."""
     return MatcherSettings(
         window=p.window, window_heading=p.window_heading, heading_step=p.heading_step,
         headings=p.headings, shifts=p.shifts, sideways=p.sideways, inlier=p.inlier,

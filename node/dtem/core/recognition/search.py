@@ -168,24 +168,21 @@ def _search(
     sj = np.empty(cap, dtype=np.int64)
     sh = np.empty(cap, dtype=np.int64)
     sb = np.empty(cap, dtype=np.int64)
-    bounds = np.empty(roots, dtype=np.int64)
     r = 0
     for a in range(na):
         for bi in range(per):
             for bj in range(per):
                 i, j = -n + bi * step, -n + bj * step
                 sa[r], si[r], sj[r], sh[r] = a, i, j, levels
-                bounds[r] = _score(pyramid, levels, cxs, cys, a, i, j)
+                sb[r] = _score(pyramid, levels, cxs, cys, a, i, j)
                 r += 1
     # ascending: the best is popped first, and of equal bounds the one nearest no motion
     keys = np.empty(roots, dtype=np.int64)
     for p in range(roots):
-        keys[p] = bounds[p] * _NEAR - _distance(sa[p], si[p], sj[p], na, step)
+        keys[p] = sb[p] * _NEAR - _distance(sa[p], si[p], sj[p], na, step)
     order = np.argsort(keys, kind="mergesort")
-    ta, ti, tj, th_ = sa[:roots].copy(), si[:roots].copy(), sj[:roots].copy(), sh[:roots].copy()
-    for p in range(roots):
-        o = order[p]
-        sa[p], si[p], sj[p], sh[p], sb[p] = ta[o], ti[o], tj[o], th_[o], bounds[o]
+    for stack in (sa, si, sj, sh, sb):
+        stack[:roots] = stack[:roots][order]
     top = roots
     best, ba, bi_, bj_ = -1, na // 2, 0, 0
     cb = np.empty(4, dtype=np.int64)
