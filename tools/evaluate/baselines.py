@@ -250,7 +250,7 @@ class ScanVerifier:
             angle_min=s0.angle_min if s0.angle_min is not None else -half,
             angle_max=s0.angle_max if s0.angle_max is not None else half,
         )
-        self.settings = matcher_settings(self.p)  # the same guesses as dtem's
+        self.settings = matcher_settings(self.p)  # the same matcher as dtem's (search included)
         self.scans = scans
         self._seen: dict[int, _ScanView] = {}
 
