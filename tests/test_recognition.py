@@ -158,6 +158,32 @@ def test_branch_and_bound_finds_the_best_pose_of_the_lattice(seed: int) -> None:
     assert best_pose(query, grid, 2.5, 0.6, 0.05) == (found, dx, dy, dth)
 
 
+def test_a_blocks_children_are_scored_as_one_by_one() -> None:
+    """The search scores a block's four children in one pass over the points:
+    the same counts as :func:`_score` on each, at the grid's edges too."""
+    from dtem.core.recognition.search import LEVELS, _children, _score, inlier_grid
+
+    rng = np.random.default_rng(5)
+    grid = inlier_grid(thin_points(points(raycast((0.0, 0.0, 0.0))), 0.1), 0.1, 0.2)
+    query = thin_points(points(raycast((1.0, -0.5, 0.3))), 0.3)
+    cx = np.floor((query[:, 0] - grid.x0) / 0.1).astype(np.int64)[None]
+    cy = np.floor((query[:, 1] - grid.y0) / 0.1).astype(np.int64)[None]
+    ci, cj, cb = (np.empty(4, dtype=np.int64) for _ in range(3))
+    n = 30
+    for _ in range(300):
+        h = int(rng.integers(1, LEVELS + 1))
+        i, j = (int(v) for v in rng.integers(-n - 8, n + 1, 2))
+        m = _children(grid.pyramid, h, cx, cy, 0, i, j, n, -1, ci, cj, cb)
+        half = 1 << (h - 1)
+        want = [
+            (ii, jj, _score(grid.pyramid, h - 1, cx, cy, 0, ii, jj))
+            for ii in (i, i + half)
+            for jj in (j, j + half)
+            if ii <= n and jj <= n
+        ]
+        assert list(zip(ci[:m].tolist(), cj[:m].tolist(), cb[:m].tolist(), strict=True)) == want
+
+
 def test_a_keyframe_too_wide_for_a_search_grid_is_matched_from_the_guesses() -> None:
     """A scan spanning kilometres (a huge max_range in a --params file) would
     make a grid of gigabytes: none is built, and the guesses match it."""

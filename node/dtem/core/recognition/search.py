@@ -124,6 +124,54 @@ def _score(pyramid: NDArray[np.uint8], h: int, cx: NDArray[np.int64], cy: NDArra
     return s
 
 
+@kernel
+def _children(
+    pyramid: NDArray[np.uint8], h: int, cx: NDArray[np.int64], cy: NDArray[np.int64],
+    a: int, i: int, j: int, n: int, best: int, ci: NDArray[np.int64], cj: NDArray[np.int64],
+    cb: NDArray[np.int64],
+) -> int:  # fmt: skip
+    """The blocks of level ``h - 1`` that make block ``(i, j)`` of level ``h``
+    (those within the window ``n``), scored into ``ci``, ``cj``, ``cb`` in
+    :func:`_score`'s way, in one pass over the points: how many. None once it
+    is clear that none can beat ``best`` (they would be pruned anyway)."""
+    half, lv = 1 << (h - 1), h - 1
+    ny, nx = pyramid.shape[1], pyramid.shape[2]
+    right, up = i + half <= n, j + half <= n
+    s00 = s01 = s10 = s11 = 0
+    q = cx.shape[1]
+    for k in range(q):
+        x, y = cx[a, k] + i, cy[a, k] + j
+        x1, y1 = x + half, y + half
+        if x < 0 < x1:
+            x = 0
+        if y < 0 < y1:
+            y = 0
+        if x1 < 0 < x1 + half:
+            x1 = 0
+        if y1 < 0 < y1 + half:
+            y1 = 0
+        # written out, not a helper per cell: this loop is the search's time
+        in_x, in_y = 0 <= x < nx, 0 <= y < ny
+        in_x1, in_y1 = right and 0 <= x1 < nx, up and 0 <= y1 < ny
+        if in_x and in_y:
+            s00 += pyramid[lv, y, x]
+        if in_x and in_y1:
+            s01 += pyramid[lv, y1, x]
+        if in_x1 and in_y:
+            s10 += pyramid[lv, y, x1]
+        if in_x1 and in_y1:
+            s11 += pyramid[lv, y1, x1]
+        if k & 7 == 7 and max(s00, s01, s10, s11) + q - 1 - k <= best:
+            return 0
+    m = 0
+    for di, dj, score, inside in ((0, 0, s00, True), (0, 1, s01, up), (1, 0, s10, right),
+                                  (1, 1, s11, right and up)):  # fmt: skip
+        if inside:
+            ci[m], cj[m], cb[m] = i + di * half, j + dj * half, score
+            m += 1
+    return m
+
+
 BUDGET = 1500
 """Blocks opened at most in one search: beyond it the best leaf found so far
 is the answer. On the shared logs no search that mattered needed more (1 500
@@ -202,15 +250,7 @@ def _search(
         # the four children, pushed worst first so the best is opened next
         opened += 1
         half = 1 << (h - 1)
-        m = 0
-        for di in range(2):
-            for dj in range(2):
-                ii, jj = i + di * half, j + dj * half
-                if ii > n or jj > n:
-                    continue
-                ci[m], cj[m] = ii, jj
-                cb[m] = _score(pyramid, h - 1, cxs, cys, a, ii, jj)
-                m += 1
+        m = _children(pyramid, h, cxs, cys, a, i, j, n, best, ci, cj, cb)
         for x in range(m):  # sorted ascending by insertion (no allocation: it runs often)
             ck[x] = cb[x] * _NEAR - _distance(a, ci[x], cj[x], na, half)
             idx[x] = x
