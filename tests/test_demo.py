@@ -61,14 +61,14 @@ def test_demo_on_a_shortened_log(tmp_path):
     res = json.loads(out)
     assert res["scans"] == 200
     mods = res["modalities"]
-    assert set(mods) == {"laser", "laser_right", "landmarks"}
-    for m in ("laser", "laser_right"):
+    assert set(mods) == {"laser", "motion", "landmarks"}
+    for m in ("laser", "motion"):
         assert mods[m]["events"] > 50 and mods[m]["receptors"] > 10 and mods[m]["edges"] > 0
         assert mods[m]["cross_edges"] > 0
     names = [r["name"] for r in res["results"]]
     assert names == [
         "dtem[laser]",
-        "dtem[laser_right]",
+        "dtem[motion]",
         "nearest-neighbour",
         "sequence-10",
         "nn-top5+verify",
@@ -85,7 +85,7 @@ def test_demo_on_a_shortened_log(tmp_path):
     from rerun.chunk import RrdReader
 
     ents = {c.entity_path for c in RrdReader(save).store().stream()}
-    assert {"/laser/graph", "/laser_right/continuity", "/log"} <= ents
+    assert {"/laser/graph", "/motion/continuity", "/log"} <= ents
     assert b"scan" in err  # the progress bar
     assert not _left_behind(mesh)
 

@@ -2,14 +2,15 @@
 
 What it starts, all real Zenoh processes on loopback (multicast scouting off,
 free ports): the embedded store (``dtem store``), two mapper nodes for two
-modalities derived from a real laser log (``laser``, the whole scan, and
-``laser_right``, its right half) and a landmark node (``landmarks``). This
+modalities of a real robot log (``laser``, its scans, and ``motion``, its
+forward speed and turn rate between scans: evidence of its own, fused with
+the laser's through cross edges) and a landmark node (``landmarks``). This
 process is the hub they connect to: it feeds the log lock-step as fast as
 the nodes take it (a progress bar on stderr), gives the landmark node
 scripted landmarks — a label each time the robot comes within 1 m of one of
 four fixed places (chosen far apart on the log's path; poses are used only
 to script these inputs) — records everything with the dashboard into a
-Rerun recording, then scores place recognition against the two baselines
+Rerun recording, then scores place recognition against the three baselines
 (``dtem eval``) and prints a table.
 
 Everything it started is ended by PID when it finishes, fails or is
@@ -43,8 +44,9 @@ from dtem.tools.meshtool import ToolError
 __all__ = ["choose_places", "default_log", "register", "run_demo"]
 
 # the whole scan (the modality that recognises places best, docs/results.md)
-# and its right half: two modalities derived from one laser, fused
-LASERS = ("laser", "laser_right")
+# and the robot's motion: evidence independent of the laser's (a half of the
+# same scan, the old second modality, told the laser nothing new)
+MAPPERS = ("laser", "motion")
 LANDMARKS = "landmarks"
 SHIPPED = "aces-corrected.log.gz"
 SHARED = Path("..") / "shared" / "data" / "carmen" / "freiburg-079-corrected.log.gz"
@@ -254,7 +256,7 @@ def run_demo(
         raise ToolError("--limit must be at least 1")
     name = mesh or f"demo-{uuid.uuid4().hex[:8]}"
     keys.check_name(name, "mesh")
-    steps = list(log_steps(log_path, LASERS, limit=limit))
+    steps = list(log_steps(log_path, MAPPERS, limit=limit))
     if len(steps) < 2:
         raise ToolError(f"log {log_path}: fewer than 2 scans")
     poses = [p for _, _, p in steps if p is not None]
@@ -287,16 +289,16 @@ def run_demo(
             procs.spawn(
                 "store", "dtem.tools.store_cmd", ["--mesh", name, "--db", str(tmp / "maps.db"), *z]
             )
-            # the laser nodes run on the project's measured per-modality defaults
+            # the mapper nodes run on the project's measured per-modality defaults
             extra = ["--params", str(params)] if params is not None else []
-            for m in (*LASERS, LANDMARKS):
+            for m in (*MAPPERS, LANDMARKS):
                 procs.spawn(
                     m,
                     "dtem.tools.node_cmd",
                     ["--mesh", name, "--modality", m, "--no-restore", "--snapshot-every", "0",
                      *(extra if m != LANDMARKS else []), *z],
                 )  # fmt: skip
-            want = {"@stores", *LASERS, LANDMARKS}
+            want = {"@stores", *MAPPERS, LANDMARKS}
             deadline = time.monotonic() + timeout
             with cond:
                 while not want <= up:
@@ -306,21 +308,21 @@ def run_demo(
                     if left <= 0:
                         raise ToolError(f"the mesh did not come up in {timeout:g} s")
                     cond.wait(min(0.5, left))
-            every = [*LASERS, LANDMARKS]
+            every = [*MAPPERS, LANDMARKS]
             rec = recording(name, save=save, modalities=every)
             dash = Dashboard(tp, name, rec, modalities=every, keep_events=True, poll=1.0)
             dash.start()
             if not dash.wait_seen(every, timeout):
                 raise ToolError("the nodes' heartbeats did not reach the dashboard")
-            # the landmark node in the lock-step too: its inputs wait for the lasers'
-            # lists, the lasers' next scans for its list: the same run every time
-            feeder = Feeder(tp, name, LASERS, rate=None, timeout=timeout, sync_with=[LANDMARKS])
+            # the landmark node in the lock-step too: its inputs wait for the mappers'
+            # lists, the mappers' next samples for its list: the same run every time
+            feeder = Feeder(tp, name, MAPPERS, rate=None, timeout=timeout, sync_with=[LANDMARKS])
             feeder.wait_ready(storage=True, timeout=timeout)
             client = LandmarkClient(tp, name, timeout=timeout)
             inside = [False] * len(places)
             given = recognised = 0
             attached: dict[str, dict[str, Any]] = {
-                m: {"asked": 0, "right": 0, "named": []} for m in LASERS
+                m: {"asked": 0, "right": 0, "named": []} for m in MAPPERS
             }
             seen_place: set[int] = set()
             bar = None
@@ -349,9 +351,9 @@ def run_demo(
                             if k in seen_place:  # experiment 5: does the map name it first?
                                 # every list the nodes published so far has reached the
                                 # dashboard: the answer read is the one for this scan
-                                listed = {m: feeder.progress[m].lists for m in LASERS}
+                                listed = {m: feeder.progress[m].lists for m in MAPPERS}
                                 dash.wait_for(lambda d, n=listed: _has_lists(d, n), timeout)
-                                for m in LASERS:
+                                for m in MAPPERS:
                                     named = dash.mods[m].landmark
                                     attached[m]["asked"] += 1
                                     attached[m]["right"] += named == label
@@ -387,7 +389,7 @@ def run_demo(
             dash = None
             rec.disconnect()
             rec = None
-            procs.stop([*LASERS, LANDMARKS])  # final snapshots reach the store first
+            procs.stop([*MAPPERS, LANDMARKS])  # final snapshots reach the store first
             procs.stop()
             for h in watches:
                 h.close()
@@ -402,7 +404,7 @@ def run_demo(
         events_path = tmp / "events.jsonl"
         with open(events_path, "w", encoding="utf-8") as f:
             for r in records:
-                if r["modality"] in LASERS:
+                if r["modality"] in MAPPERS:
                     f.write(json.dumps(r) + "\n")
         intr.check()
         report = evaluate(log_path, events_path)
@@ -452,7 +454,7 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument("--no-save", action="store_true", help="keep no recording")
     p.add_argument("--json", action="store_true", help="print the results as JSON")
-    p.add_argument("--params", metavar="FILE", help="learner parameters of the laser nodes")
+    p.add_argument("--params", metavar="FILE", help="learner parameters of the mapper nodes")
     p.add_argument("--mesh", help="mesh name (default: a fresh random one)")
     p.add_argument("--timeout", type=float, default=60.0, metavar="S", help="start-up timeout (60)")
     p.set_defaults(func=run)
