@@ -79,6 +79,7 @@ def test_three_passes_into_one_node_are_learned_and_recognised(mesh, aces, tmp_p
             assert r.returncode == 0, r.stderr[-3000:] + mesh.log_of(node)
             assert "feeding the modalities live on the mesh: laser" in r.stdout, r.stdout
             assert f"{LIMIT} accepted, 0 rejected" in r.stdout, r.stdout
+            assert re.search(rf"{LIMIT} scans published in [0-9.]+ s \([0-9]+ a second\)", r.stdout)
             m = OFFSET.search(r.stdout)
             assert m, r.stdout
             offsets.append(float(m.group(1)))

@@ -30,6 +30,7 @@ import argparse
 import itertools
 import math
 import sys
+import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -220,6 +221,8 @@ class PublishReport:
     continuity: dict[str, float]
     """modality -> mean continuity of the events it published during the feed
     (read from ``dtem/<m>/<mod>/events``)"""
+    feed_s: float = 0.0
+    """seconds the feed took: the log read, every scan sent and taken by the nodes"""
 
     @property
     def rejected(self) -> int:
@@ -377,6 +380,7 @@ def publish_log(
             if on_plan is not None:
                 on_plan(plan)
             steps = shifted(steps, offset)
+            t_feed = time.monotonic()
             if progress:
                 from tqdm import tqdm
 
@@ -384,6 +388,7 @@ def publish_log(
                     n = feeder.feed(steps, progress=bar.update)
             else:
                 n = feeder.feed(steps)
+            feed_s = time.monotonic() - t_feed
             after = feeder.statuses()
         finally:
             feeder.close()
@@ -410,7 +415,7 @@ def publish_log(
         )
     silent = sorted(set(names) - {st.modality for st in after})
     continuity = {m: sum(c) / len(c) for m, c in tally.items() if c}
-    return PublishReport(n, plan, nodes, silent, continuity)
+    return PublishReport(n, plan, nodes, silent, continuity, feed_s)
 
 
 def describe_plan(plan: Plan) -> list[str]:
@@ -440,6 +445,8 @@ def describe_plan(plan: Plan) -> list[str]:
 def describe_report(report: PublishReport) -> list[str]:
     """The lines ``dtem replay --publish`` prints after feeding, one per node."""
     out = [f"{report.scans} scans published"]
+    if report.scans and report.feed_s > 0.0:
+        out[0] += f" in {report.feed_s:.1f} s ({report.scans / report.feed_s:.0f} a second)"
     for n in report.nodes:
         rej = sum(n.rejected.values())
         line = f"{n.modality} ({n.zid[:8]}): {n.accepted} accepted, {rej} rejected"

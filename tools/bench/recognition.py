@@ -18,7 +18,8 @@ JSON on stdout. For each shared log, in this run:
   over all of them, and the share whose top answer is right;
 - with ``--node``: a real ``dtem node --modality laser`` process fed the
   log by ``dtem replay --publish --rate max`` over Zenoh on loopback
-  (lock-step): scans/s over the feed, from the feeder's start to its end.
+  (lock-step): scans/s over the feed (``scans_per_s``: the log read, every
+  scan sent and learned), and the wall time with the processes' start.
 
 Medians, because this machine is shared and noisy.
 """
@@ -28,6 +29,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import socket
 import subprocess
 import sys
@@ -158,8 +160,11 @@ def run_node(log: Path) -> dict[str, Any]:
     finally:
         node.terminate()
         node.wait(30)
+    rate = re.search(r"scans published in ([0-9.]+) s \(([0-9]+) a second\)", feed.stdout)
     return {
         "returncode": feed.returncode,
+        "feed_s": None if rate is None else float(rate[1]),
+        "scans_per_s": None if rate is None else int(rate[2]),
         "wall_s_including_start": round(wall, 2),
         "feeder_output": feed.stdout.strip().splitlines()[-6:],
         "stderr_tail": feed.stderr.strip().splitlines()[-3:],
