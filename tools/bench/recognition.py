@@ -17,9 +17,12 @@ JSON on stdout. For each shared log, in this run:
   (wave, cluster, appearance, track, and the route's unmatched answer) and
   over all of them, and the share whose top answer is right;
 - with ``--node``: a real ``dtem node --modality laser`` process fed the
-  log by ``dtem replay --publish --rate max`` over Zenoh on loopback
-  (lock-step): scans/s over the feed (``scans_per_s``: the log read, every
-  scan sent and learned), and the wall time with the processes' start.
+  log by ``dtem replay --publish --rate max`` over Zenoh on loopback:
+  scans/s over the feed (``scans_per_s``: the log read, every scan sent and
+  learned) and the wall time with the processes' start; ``node``: windowed
+  (``--no-sync``, the node's throughput: a sensor does not wait for it),
+  ``node_lock_step``: each scan sent once the last one is learned (the
+  deterministic mode, bound by the round trip as well).
 
 Medians, because this machine is shared and noisy.
 """
@@ -138,7 +141,7 @@ def run_baseline(scans: list[Any], queries: list[int], k: int = 5) -> dict[str, 
     return {"k": k, "queries": len(times), "verify_per_query": _pcts(times)}
 
 
-def run_node(log: Path) -> dict[str, Any]:
+def run_node(log: Path, lock_step: bool) -> dict[str, Any]:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
@@ -153,7 +156,8 @@ def run_node(log: Path) -> dict[str, Any]:
         t0 = time.perf_counter()
         feed = subprocess.run(
             [sys.executable, "-m", "dtem.cli", "replay", str(log), "--publish", "--mesh", mesh,
-             "--modalities", "laser", "--rate", "max", "--connect", ep, "--ready-timeout", "120"],
+             "--modalities", "laser", "--rate", "max", "--connect", ep, "--ready-timeout", "120",
+             *([] if lock_step else ["--no-sync"])],
             capture_output=True, text=True, timeout=900,
         )  # fmt: skip
         wall = time.perf_counter() - t0
@@ -198,7 +202,8 @@ def main() -> int:
             "p50_ratio_dtem_over_baseline": round(ratio, 2),
         }
         if args.node:
-            entry["node"] = run_node(log)
+            entry["node"] = run_node(log, lock_step=False)
+            entry["node_lock_step"] = run_node(log, lock_step=True)
         out["logs"][name] = entry
         print(f"{name}: done", file=sys.stderr)
     out["machine"]["load_average_at_end"] = [round(x, 2) for x in os.getloadavg()]

@@ -285,20 +285,18 @@ def _icp(
 
 @kernel
 def _reverse_hits(
-    query: F64, sparse_target: F64, x: float, y: float, th: float, inlier: float
-) -> int:
-    """Points of ``sparse_target`` within ``inlier`` of the query moved by (x, y, th)."""
+    query: F64, origin: F64, order: NDArray[np.int64], start: NDArray[np.int64], nx: int,
+    ny: int, sparse_target: F64, x: float, y: float, th: float, inlier: float,
+) -> int:  # fmt: skip
+    """Points of ``sparse_target`` within ``inlier`` of the query moved by
+    ``(x, y, th)``: each target point moved back into the query's frame and
+    looked up in the query's own grid (cells of ``inlier``), made once a scan."""
     c, s = math.cos(th), math.sin(th)
-    moved = np.empty_like(query)
-    for i in range(query.shape[0]):
-        moved[i, 0] = c * query[i, 0] - s * query[i, 1] + x
-        moved[i, 1] = s * query[i, 0] + c * query[i, 1] + y
-    origin, order, start, nx, ny = _grid(moved, inlier)
     hits = 0
     for i in range(sparse_target.shape[0]):
+        dx, dy = sparse_target[i, 0] - x, sparse_target[i, 1] - y
         j, _ = _nearest(
-            sparse_target[i, 0], sparse_target[i, 1], moved, origin, order, start, nx, ny,
-            inlier, inlier,
+            c * dx + s * dy, -s * dx + c * dy, query, origin, order, start, nx, ny, inlier, inlier,
         )  # fmt: skip
         if j >= 0:
             hits += 1
@@ -394,6 +392,14 @@ class Query(NamedTuple):
     """Thinned to ``coarse_spacing``: what the guesses' coarse stage aligns."""
     normals: F64
     """Of ``points``: which way the matched structure faces."""
+    origin: F64
+    """The grid over ``points`` (cells of ``inlier``) that counts the match
+    from the target's side: ``origin``, ``order``, ``start``, ``nx``, ``ny``
+    as :class:`Target`'s."""
+    order: NDArray[np.int64]
+    start: NDArray[np.int64]
+    nx: int
+    ny: int
 
 
 class Target(NamedTuple):
@@ -430,7 +436,11 @@ def _link(settings: MatcherSettings) -> float:
 def prepare_query(points: F64, settings: MatcherSettings = DEFAULT_SETTINGS) -> Query:
     """``points`` ``(n, 2)``, already thinned to ``settings.spacing``."""
     q = _points(points)
-    return Query(q, thin_points(q, settings.coarse_spacing), _normals(q, _link(settings)))
+    sparse, normals = thin_points(q, settings.coarse_spacing), _normals(q, _link(settings))
+    if q.shape[0] == 0:  # no grid over nothing: never matched (match_prepared)
+        none = np.zeros(1, dtype=np.int64)
+        return Query(q, sparse, normals, np.zeros(2), none, none, 0, 0)
+    return Query(q, sparse, normals, *_grid(q, settings.inlier))
 
 
 def prepare_target(points: F64, settings: MatcherSettings = DEFAULT_SETTINGS) -> Target | None:
@@ -450,8 +460,9 @@ def prepare_target(points: F64, settings: MatcherSettings = DEFAULT_SETTINGS) ->
 def match_prepared(
     query: Query, target: Target | None, settings: MatcherSettings = DEFAULT_SETTINGS
 ) -> Match:
-    """:func:`match_scans` on prepared scans (the grid's cell is ``settings.cell``:
-    prepare the target with the same settings)."""
+    """:func:`match_scans` on prepared scans (their grids' cells are
+    ``settings.cell`` and ``settings.inlier``: prepare both with the same
+    settings, or settings that differ in the search and guesses only)."""
     q = query.points
     if q.shape[0] < 3 or target is None:
         return Match(0, int(q.shape[0]), 0, 0.0, 0.0, 0.0, 0.0)
@@ -472,7 +483,10 @@ def match_prepared(
             headings, shifts, sideways, s.gate, s.inlier, s.coarse_iterations, s.iterations,
             s.refine_from,
         )  # fmt: skip
-    back = _reverse_hits(q, t.thinned, x, y, th, s.inlier)
+    back = _reverse_hits(
+        q, query.origin, query.order, query.start, query.nx, query.ny, t.thinned, x, y, th,
+        s.inlier,
+    )  # fmt: skip
     hits, iso = _inliers(
         q, query.normals, t.points, t.origin, t.order, t.start, t.nx, t.ny, s.cell, x, y, th,
         s.inlier,
