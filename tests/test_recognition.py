@@ -14,7 +14,7 @@ from dtem.core.params import RecognitionParams
 from dtem.core.recognition import Match, Recognizer, match_scans, scan_points, thin_points
 from dtem.core.recognition.free_space import conflicts, horizon, seen_through
 from dtem.core.recognition.keyframes import KeyframeStore, descriptor
-from dtem.core.recognition.recognizer import confidence, evidence, scored
+from dtem.core.recognition.recognizer import calibrated, confidence, evidence, scored
 from dtem.core.recognition.route import FLOOR, Anchor, follow_route
 
 DATA = (Path(__file__).resolve().parents[1] / ".." / "shared" / "data").resolve()
@@ -322,6 +322,25 @@ def test_evidence_quarters_a_match_outside_the_place_and_confidence_orders() -> 
     assert confidence(None, 0.8, 40) == pytest.approx(0.2)  # unverified: a quarter
 
 
+def test_calibration_keeps_the_order_and_the_bounds() -> None:
+    """Change 16: the published confidence is an increasing map of the score
+    into [0, 1), 0 kept 0, so thresholds move and the ranking does not."""
+    a, b = RecognitionParams().calibration or (1.0, 0.0)
+    scores = [0.0, 1e-9, 1e-4, 0.05, 0.3, 0.5, 0.7, 0.9, 0.99, 0.999999]
+    mapped = [calibrated(c, a, b) for c in scores]
+    assert mapped[0] == 0.0 and all(0.0 < m < 1.0 for m in mapped[1:])
+    assert mapped == sorted(mapped) and len(set(mapped)) == len(mapped)
+    assert calibrated(0.5, 1.0, 0.0) == pytest.approx(0.5)  # (1, 0): the score itself
+    assert calibrated(0.8, 1.0, 0.0) == pytest.approx(0.8)
+    # the default reads a middling score as less sure: on the shared logs, answers
+    # scored 0.4-0.7 were right 0-30 % of the time (docs/results.md)
+    assert calibrated(0.6, a, b) < 0.4
+    for bad in ((0.0, 1.0), (-1.0, 0.0), (math.inf, 0.0), (1.0, math.nan)):
+        with pytest.raises(ValueError, match="calibration"):
+            RecognitionParams(calibration=bad)
+    assert RecognitionParams(calibration=None).calibration is None
+
+
 def test_recognizer_verifies_only_old_receptors_and_lists_the_recent_trail() -> None:
     rec = Recognizer(RecognitionParams(min_age=60.0))
     room = raycast((0.0, 0.0, 0.0))
@@ -386,7 +405,10 @@ def test_an_event_that_confirms_nothing_follows_the_route(weight: float) -> None
         rec.step(2.0 * r, raycast((0.5 * r, 0.0, 0.0)), [], [], created=r)
     best = rec.step(100.0, raycast((0.1, 0.0, 0.0)), [], [], created=None)[0]
     assert best.receptor == 0 and best.inliers >= rec.p.confirm
-    assert rec.anchor == (0, 100.0, best.confidence)
+    # the anchor keeps the ranking score; what is published is calibrated (change 16)
+    score = confidence(best.inliers, best.activity, rec.p.confirm)
+    assert best.confidence == calibrated(score, *rec.p.calibration)
+    assert rec.anchor == (0, 100.0, score)
     blind = np.full(361, 30.0)  # sees nothing: no candidate verifies
     found = rec.step(104.0, blind, [], [], created=None)
     assert all(c.confidence == 0.0 for c in found if c.verified)
@@ -396,8 +418,9 @@ def test_an_event_that_confirms_nothing_follows_the_route(weight: float) -> None
         return
     assert found[0] == route[0]
     assert found[0].receptor == 2 and not found[0].verified  # born 4 = 0 + (104 - 100)
-    assert found[0].confidence == pytest.approx(best.confidence * 0.3 * math.exp(-4 / 5))
-    assert rec.anchor == (0, 100.0, best.confidence)  # only a confirmed place moves it
+    route_score = score * 0.3 * math.exp(-4 / 5)
+    assert found[0].confidence == pytest.approx(calibrated(route_score, *rec.p.calibration))
+    assert rec.anchor == (0, 100.0, score)  # only a confirmed place moves it
     again = Recognizer(rec.p)
     again.restore(rec.state())
     assert again.anchor == rec.anchor

@@ -139,7 +139,7 @@ from .convention import (
 from .curve import Scores, precision_recall
 from .errors import EvaluationError, EventsFormatError
 from .events import Event, EventHypothesis, event_scan_indices, read_events, receptor_creation
-from .scoring import Report, evaluate, score_events
+from .scoring import Answers, Report, evaluate, event_answers, score_events
 from .truth import GroundTruth, find_laps, ground_truth, same_pose, stack_ranges
 
 __all__ = [
@@ -152,6 +152,7 @@ __all__ = [
     "SECTORS",
     "SEQUENCE_LENGTH",
     "VERIFY_K",
+    "Answers",
     "EvaluationError",
     "Event",
     "EventHypothesis",
@@ -164,6 +165,7 @@ __all__ = [
     "baseline_matches",
     "baseline_scores",
     "evaluate",
+    "event_answers",
     "event_scan_indices",
     "find_laps",
     "ground_truth",

@@ -19,41 +19,38 @@ from .events import Event, event_scan_indices, read_events, receptor_creation
 from .truth import GroundTruth, ground_truth
 
 __all__ = [
+    "Answers",
     "Report",
     "evaluate",
+    "event_answers",
     "score_events",
 ]
 
 
-def score_events(
+@dataclass(frozen=True)
+class Answers:
+    """dtem's answer to each query, as :func:`score_events` scores them."""
+
+    score: np.ndarray
+    """``float64`` ``(q,)``: the top hypothesis' score (its ``confidence``); NaN
+    where the query has no answer or only one 60 s old or younger."""
+    correct: np.ndarray
+    """``bool`` ``(q,)``: the answer lies at the query's place."""
+    revisit: np.ndarray
+    """``bool`` ``(q,)``: the query revisits a place."""
+    too_recent: int
+    """Answers dropped because their receptor was 60 s old or younger."""
+
+
+def event_answers(
     scans: Sequence[Scan],
     events: Sequence[Event],
     *,
     truth: GroundTruth | None = None,
-    name: str = "dtem",
     every_scan: bool = False,
-) -> Scores:
-    """Score one modality's events against the log they were computed from.
-
-    Parameters
-    ----------
-    scans
-        All scans of the log, in time order.
-    events
-        The events of one modality, in time order.
-    truth
-        The log's ground truth, if already computed (:func:`ground_truth`).
-    every_scan
-        Query every scan of the log, each answered by the newest event at or
-        before it (scans before the first event stay unanswered), instead of
-        one query per event.
-
-    Raises
-    ------
-    EvaluationError
-        Several modalities, events that match no scan, or a hypothesis id that
-        no event created.
-    """
+) -> Answers:
+    """The answers of one modality's events to the log's queries (see
+    :func:`score_events`, which scores them, for the parameters and errors)."""
     modalities = {e.modality for e in events}
     if len(modalities) > 1:
         raise EvaluationError(f"events of several modalities {sorted(modalities)}: score each")
@@ -92,7 +89,40 @@ def score_events(
         correct = truth.at_pose(query, e_pose[w])
     else:
         correct = truth.same_place(query, e_scan[w])
-    return precision_recall(name, score, correct, truth.is_revisit(query), int(recent.sum()))
+    return Answers(score, correct, truth.is_revisit(query), int(recent.sum()))
+
+
+def score_events(
+    scans: Sequence[Scan],
+    events: Sequence[Event],
+    *,
+    truth: GroundTruth | None = None,
+    name: str = "dtem",
+    every_scan: bool = False,
+) -> Scores:
+    """Score one modality's events against the log they were computed from.
+
+    Parameters
+    ----------
+    scans
+        All scans of the log, in time order.
+    events
+        The events of one modality, in time order.
+    truth
+        The log's ground truth, if already computed (:func:`ground_truth`).
+    every_scan
+        Query every scan of the log, each answered by the newest event at or
+        before it (scans before the first event stay unanswered), instead of
+        one query per event.
+
+    Raises
+    ------
+    EvaluationError
+        Several modalities, events that match no scan, or a hypothesis id that
+        no event created.
+    """
+    a = event_answers(scans, events, truth=truth, every_scan=every_scan)
+    return precision_recall(name, a.score, a.correct, a.revisit, a.too_recent)
 
 
 @dataclass(frozen=True, eq=False)

@@ -188,11 +188,21 @@ class RecognitionParams(_Frozen):
         description="nor one turned further (radians) from it: a 180° laser cannot "
         "recognise a place from behind (both as the shared data README defines a place)",
     )
+    calibration: tuple[float, float] | None = Field(
+        (1.83, -2.08),
+        description="the published confidence is σ(A·logit(c) + B) of the ranking score c, "
+        "(A, B) fitted so that it is the share of such answers that are right (Platt "
+        "scaling, leave one log out: change 16); None: the score itself",
+    )
 
     @model_validator(mode="after")
     def _check(self) -> RecognitionParams:
         if self.angle_max <= self.angle_min:
             raise ValueError("angle_max must be above angle_min")
+        if self.calibration is not None and not (
+            all(math.isfinite(v) for v in self.calibration) and self.calibration[0] > 0.0
+        ):
+            raise ValueError("calibration (A, B) must be finite, A above 0 (the order is kept)")
         guesses = (("headings", self.headings, math.pi), ("shifts", self.shifts, 10.0),
                    ("sideways", self.sideways, 10.0))  # fmt: skip
         for name, values, bound in guesses:

@@ -52,7 +52,8 @@ from .route import Anchor, follow_route
 from .workers import each
 
 __all__ = [
-    "SOURCES", "Candidate", "Recognizer", "confidence", "evidence", "matcher_settings", "scored",
+    "SOURCES", "Candidate", "Recognizer", "calibrated", "confidence", "evidence",
+    "matcher_settings", "scored",
 ]  # fmt: skip
 
 F64 = NDArray[np.float64]
@@ -165,6 +166,17 @@ def confidence(inliers: int | None, activity: float, confirm: int) -> float:
     return v + (1.0 - v) * v * activity * 0.5
 
 
+def calibrated(score: float, a: float, b: float) -> float:
+    """The published confidence of a ranking ``score`` in ``[0, 1)``:
+    ``σ(a · logit(score) + b)`` (Platt scaling; 0 stays 0). Increasing for
+    ``a > 0``, so the order of the answers is the score's (docs/algorithm.md,
+    change 16)."""
+    if score <= 0.0:
+        return 0.0
+    z = a * math.log(score / (1.0 - score)) + b
+    return 1.0 / (1.0 + math.exp(-z)) if z > -700.0 else 0.0
+
+
 class Recognizer:
     """Keyframes and verification of one modality (see the module docstring)."""
 
@@ -194,7 +206,8 @@ class Recognizer:
 
         ``wave`` holds the event's hypotheses as ``(receptor id, activity)``,
         ``cluster`` the receptors of its nearest clusters. Returns the
-        candidates, best first; a wave hypothesis without a keyframe comes
+        candidates, best first, their confidence :func:`calibrated` as
+        ``p.calibration`` asks; a wave hypothesis without a keyframe comes
         back unverified.
         """
         p = self.p
@@ -218,6 +231,8 @@ class Recognizer:
             if self.keyframes is None:
                 self.keyframes = KeyframeStore(ranges.shape[0], p.max_keyframes)
             self.keyframes.add(created, t, ranges, desc)
+        if p.calibration is not None:  # what is published; the anchor keeps the score
+            out = [c._replace(confidence=calibrated(c.confidence, *p.calibration)) for c in out]
         return out
 
     def _with_route(
