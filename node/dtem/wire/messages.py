@@ -169,9 +169,10 @@ class HypothesisEntry(BaseModel):
         ge=0.0,
         le=1.0,
         allow_inf_nan=False,
-        description="what to threshold: the verification combined with the activity "
-        "(the activity where the sender verifies nothing); lists are sorted by it. "
-        "Absent from senders before it: then read the activity",
+        description="what to threshold: the verification combined with the activity, "
+        "calibrated to the share of such answers that are right (docs/algorithm.md "
+        "change 16; the activity where the sender verifies nothing); lists are sorted "
+        "by it. Absent from senders before it: then read the activity",
     )
     verified: bool = Field(
         default=False, description="the sender's scan was aligned to this receptor's keyframe"
