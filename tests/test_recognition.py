@@ -330,6 +330,7 @@ def test_calibration_keeps_the_order_and_the_bounds() -> None:
     mapped = [calibrated(c, a, b) for c in scores]
     assert mapped[0] == 0.0 and all(0.0 < m < 1.0 for m in mapped[1:])
     assert mapped == sorted(mapped) and len(set(mapped)) == len(mapped)
+    assert calibrated(1.0, a, b) == 1.0  # never a score, but no division by zero
     assert calibrated(0.5, 1.0, 0.0) == pytest.approx(0.5)  # (1, 0): the score itself
     assert calibrated(0.8, 1.0, 0.0) == pytest.approx(0.8)
     # the default reads a middling score as less sure: on the shared logs, answers

@@ -173,6 +173,8 @@ def calibrated(score: float, a: float, b: float) -> float:
     change 16)."""
     if score <= 0.0:
         return 0.0
+    if score >= 1.0:  # no score reaches 1 (an activity stays below it); kept finite if one did
+        return 1.0
     z = a * math.log(score / (1.0 - score)) + b
     return 1.0 / (1.0 + math.exp(-z)) if z > -700.0 else 0.0
 
