@@ -336,6 +336,10 @@ def test_calibration_keeps_the_order_and_the_bounds() -> None:
     # the default reads a middling score as less sure: on the shared logs, answers
     # scored 0.4-0.7 were right 0-30 % of the time (docs/results.md)
     assert calibrated(0.6, a, b) < 0.4
+    # any accepted (A, B), however extreme, gives a confidence, never an error
+    for ab in ((1e300, 0.0), (1e-300, 0.0), (1.0, 1e300), (1.0, -1e300), (1e300, -1e300)):
+        RecognitionParams(calibration=ab)
+        assert all(0.0 <= calibrated(c, *ab) <= 1.0 for c in scores)
     for bad in ((0.0, 1.0), (-1.0, 0.0), (math.inf, 0.0), (1.0, math.nan)):
         with pytest.raises(ValueError, match="calibration"):
             RecognitionParams(calibration=bad)
