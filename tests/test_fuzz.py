@@ -183,6 +183,25 @@ def test_hostile_body_scalars_are_refused(edit: dict[str, object]) -> None:
         Learner.from_bytes(fuzz.resign(fuzz.base("snapshot"), **edit))
 
 
+@pytest.mark.parametrize("members", [2**31 - 1, 2**31, 2**32])
+def test_a_class_block_count_past_its_receptors_does_not_allocate(members: int) -> None:
+    """Found by the fuzzer (fourteenth session): ``gs[G_MEMBERS]`` at 2**31
+    sized the restored class blocks by it, 32 GB, a MemoryError. Refused by
+    name now, without allocating."""
+    from dtem.core import graph as g
+
+    gs = fuzz.snapshot_array(fuzz.base("snapshot"), "gs").astype(np.int64)
+    gs[g.G_MEMBERS] = members
+    tracemalloc.start()
+    try:
+        with pytest.raises(CorruptSnapshotError, match=r"gs\[G_MEMBERS\]"):
+            Learner.from_bytes(fuzz.resign(fuzz.base("snapshot"), {"gs": gs}))
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert peak < 64 * 2**20, f"peak {peak / 2**20:.0f} MB"
+
+
 @given(st.integers(0, 2**31), st.sampled_from(["gs", "ri", "ei", "clu_nbr_id"]))
 @settings(max_examples=30, deadline=None, database=None)
 def test_any_int_in_an_index_array_gives_a_typed_error_or_a_map(value: int, name: str) -> None:

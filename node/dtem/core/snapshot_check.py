@@ -151,8 +151,10 @@ def check(
     _check_lists(ri, ei, local, nrec, hwm)
     _check_free_list(ei, gs, hwm)
     _check_activity(gs, params, local, ri, nrec)
-    if version >= 2 and gs[g.G_MEMBERS] < 0:
-        raise _fail("gs[G_MEMBERS]", "is negative")
+    # class blocks of caps 4, 8, ... take at most 4 slots a receptor: beyond
+    # that the count is corrupt, and restoring would size the blocks by it
+    if version >= 2 and not 0 <= gs[g.G_MEMBERS] <= 4 * nrec:
+        raise _fail("gs[G_MEMBERS]", "is negative or more than its receptors' class blocks take")
     dim = _check_dims(state, params, modality)
     _check_clusterer(arrays, dim)
     _check_window(arrays["pre_window"], dim, params, modality)
