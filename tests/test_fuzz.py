@@ -202,6 +202,21 @@ def test_a_class_block_count_past_its_receptors_does_not_allocate(members: int) 
     assert peak < 64 * 2**20, f"peak {peak / 2**20:.0f} MB"
 
 
+@pytest.mark.parametrize("seq", [2**31 - 2, 2**31 - 1])
+def test_a_sequence_count_past_its_receptors_is_refused(seq: int) -> None:
+    """Found by the fuzzer (fourteenth session): ``gs[G_SEQ]`` just below 2**31
+    was accepted, the next run's new sequence went past int32, and the learner
+    wrote a map it then refused (``ri`` out of range). A sequence begins with
+    a receptor, so more sequences than local receptors are refused by name."""
+    from dtem.core import graph as g
+
+    gs = fuzz.snapshot_array(fuzz.base("snapshot"), "gs").astype(np.int64)
+    assert 0 < gs[g.G_SEQ] <= gs[g.G_NLOCAL]  # the base map, as the learner wrote it
+    gs[g.G_SEQ] = seq
+    with pytest.raises(CorruptSnapshotError, match=r"gs\[G_SEQ\]"):
+        Learner.from_bytes(fuzz.resign(fuzz.base("snapshot"), {"gs": gs}))
+
+
 @given(st.integers(0, 2**31), st.sampled_from(["gs", "ri", "ei", "clu_nbr_id"]))
 @settings(max_examples=30, deadline=None, database=None)
 def test_any_int_in_an_index_array_gives_a_typed_error_or_a_map(value: int, name: str) -> None:

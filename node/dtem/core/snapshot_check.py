@@ -239,6 +239,10 @@ def _check_receptors(rf: np.ndarray, ri: np.ndarray, gs: np.ndarray, mods: int) 
     seq = ri[_R["RI_SEQ"]]
     if np.any(seq[local] < 0) or np.any(seq[local] > gs[g.G_SEQ]):
         raise _fail("ri[RI_SEQ]", "of a local receptor must be in [0, gs[G_SEQ]]")
+    # a sequence begins with the receptor made for it: never more sequences than
+    # local receptors, so the ids stay in int32 however long the map learns on
+    if gs[g.G_SEQ] > nlocal:
+        raise _fail("gs[G_SEQ]", f"is more than the {nlocal} local receptors (one begins each)")
     _in(ri[_R["RI_SENSORS"]], "ri[RI_SENSORS]", 1, mods + 2)
     pose = ri[_R["RI_HASPOSE"]]
     if np.any((pose != 0) & (pose != 1)) or np.any(pose[~local] != 0):
