@@ -22,47 +22,20 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from pathlib import Path
 from typing import Any
 
 import numpy as np
+from dtem.tools.dev.tune_recognition import LOGS, laser_events
 
-ROOT = Path(__file__).resolve().parents[2]
-CARMEN = ROOT / ".." / "shared" / "data" / "carmen"
-LOGS = ("freiburg-079", "intel", "aces", "seattle")
 EPS = 1e-6  # scores are clipped to [EPS, 1 - EPS] before the logit
 
 
 def raw_answers(log: str) -> tuple[np.ndarray, np.ndarray]:
     """``(score, right)`` of every counted answer of ``log``, calibration off."""
     from dtem.tools import evaluate as ev
-    from dtem.tools.logs import load_scans
-    from dtem.tools.replay import replay
 
-    from dtem.core import Params
-
-    p = Params()
-    laser = p.modalities["laser"]
-    assert laser.recognition is not None
-    rec = laser.recognition.model_copy(update={"calibration": None})
-    modalities = {**p.modalities, "laser": laser.model_copy(update={"recognition": rec})}
-    path = CARMEN / f"{log}-corrected.log.gz"
-    _, updates = replay(
-        path, modalities=["laser"], params=p.model_copy(update={"modalities": modalities})
-    )
-    events = [
-        ev.Event(
-            t=u.t,
-            modality="laser",
-            hypotheses=tuple(
-                ev.EventHypothesis(h.id, h.seq_id, h.activity, h.pose, h.sensors, h.confidence)
-                for h in u.hypotheses
-            ),
-            receptors=u.receptors,
-        )
-        for u in updates["laser"]
-    ]
-    a = ev.event_answers(load_scans(path), events, every_scan=True)
+    scans, events = laser_events(log, {"calibration": None})
+    a = ev.event_answers(scans, events, every_scan=True)
     kept = ~np.isnan(a.score)
     return a.score[kept], (a.correct & a.revisit)[kept]
 

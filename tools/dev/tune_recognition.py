@@ -39,7 +39,9 @@ def _value(text: str) -> Any:
     return text
 
 
-def score(log: str, setting: dict[str, Any]) -> dict[str, float]:
+def laser_events(log: str, setting: dict[str, Any]) -> tuple[Any, list[Any]]:
+    """``(scans, events)`` of shared log ``log`` replayed in process with the
+    ``laser`` modality's recognition parameters changed by ``setting``."""
     from dtem.tools import evaluate as ev
     from dtem.tools.logs import load_scans
     from dtem.tools.replay import replay
@@ -67,7 +69,14 @@ def score(log: str, setting: dict[str, Any]) -> dict[str, float]:
         )
         for u in updates["laser"]
     ]
-    s = ev.score_events(load_scans(path), events, every_scan=True)
+    return load_scans(path), events
+
+
+def score(log: str, setting: dict[str, Any]) -> dict[str, float]:
+    from dtem.tools import evaluate as ev
+
+    scans, events = laser_events(log, setting)
+    s = ev.score_events(scans, events, every_scan=True)
     return {"auc_pr": s.auc_pr, "r_at_99p": s.r_at_99p}
 
 
